@@ -1,5 +1,5 @@
 """Baseline guidance ``"direct"`` without avoidance: every agent steers straight toward the
-target from the position it is given (its estimate, or the truth when localization is off). It
+target (or the goal a guidance mode gives it) from the position it is given (its estimate, or the truth when localization is off). It
 made the loop fly before the report's chain existed and stays for comparisons
 (``[avoidance] enabled = false``); with avoidance on, the target is the goal of the cells.
 
@@ -41,14 +41,17 @@ class DirectGuidance:
         if min(self.v_max, self.omega_max, self.k_p, self.k_v) <= 0:
             raise ValueError("v_max, omega_max, k_p and k_v must be > 0")
 
-    def step(self, pos: np.ndarray, heading: np.ndarray) -> np.ndarray:
+    def step(self, pos: np.ndarray, heading: np.ndarray, goals: np.ndarray | None = None
+             ) -> np.ndarray:  # fmt: skip
         """Commands (N, 3): (vx_cmd, vy_cmd, brake_cmd) or (v_cmd, omega_cmd, brake_cmd).
 
-        pos : (N, 3) m, heading : (N,) rad.
+        pos : (N, 3) m, heading : (N,) rad; goals : (N, 2) m, default the target (the guidance's
+        goals when a guidance mode runs without the avoidance).
         """
         pos = np.asarray(pos, float)
         assert pos.ndim == 2 and pos.shape[1] == 3, pos.shape
-        d = np.asarray(self.target_xy, float) - pos[:, :2]
+        goal = np.asarray(self.target_xy if goals is None else goals, float)
+        d = goal - pos[:, :2]
         out = np.zeros((len(pos), 3))
         if self.kind == "linear":
             u = self.k_p * d

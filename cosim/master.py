@@ -54,6 +54,7 @@ class StepView:
     events: list[tuple[str, str, int | None]]  # (level, text, agent)
     beliefs: Any = None  # controllers.localization.LocalizationOutput, when localization runs
     avoidance: Any = None  # controllers.avoidance.AvoidanceOutput, when avoidance runs
+    guidance: Any = None  # controllers.guidance.GuidanceOutput, when a guidance mode runs
 
 
 class Observer(Protocol):
@@ -183,7 +184,7 @@ class Plant:
 class _NoCommands:
     """Guidance mode "none": zero commands (no steering, no braking)."""
 
-    def step(self, pos: np.ndarray, heading: np.ndarray) -> np.ndarray:
+    def step(self, pos: np.ndarray, heading: np.ndarray, goals: Any = None) -> np.ndarray:
         return np.zeros((len(pos), 3))
 
 
@@ -257,6 +258,24 @@ class Master:
         h0 = self.truth[:, 6] + s.sensors.compass.sigma_rad * rng.standard_normal(self.n)
         return Localization(cfg, x0, h0)
 
+    def _guidance(self) -> Any:
+        """The guidance block (LQR + IK / same control / direct), or None for mode "none"."""
+        s = self.scenario
+        g = s.guidance
+        if g.mode == "none":
+            return None
+        from controllers.guidance import Guidance, GuidanceConfig
+
+        return Guidance(GuidanceConfig(
+            mode=g.mode, target_xy=tuple(s.swarm.target_m), dt=s.run.step_s,
+            state_weight=g.state_weight, input_weight=g.input_weight, horizon=g.horizon,
+            sink_open_mps=s.lowlevel.sink_open_mps, postural_target=g.postural_target,
+            postural_schedule=g.postural_schedule, postural_weight=g.postural_weight,
+            postural_distance_m=g.postural_distance_m, postural_rate_per_s=g.postural_rate_per_s,
+            damping=g.damping, ik_tolerance_m=g.ik_tolerance_m,
+            ik_max_iterations=g.ik_max_iterations,
+        ))  # fmt: skip
+
     def _avoidance(self, kind: str) -> Any:
         """The avoidance and low-level block, or None when [avoidance] enabled = false."""
         s = self.scenario
@@ -281,17 +300,20 @@ class Master:
             brake_altitude_m=low.brake_altitude_m, emergency=a.emergency,
         ))  # fmt: skip
 
-    def _commands(self, onboard: Any, avoidance: Any, localization: Any, beliefs: Any
-                  ) -> tuple[np.ndarray, Any]:  # fmt: skip
-        """The commands for the next step (and the avoidance outputs, when it runs)."""
+    def _commands(self, onboard: Any, guidance: Any, avoidance: Any, localization: Any,
+                  beliefs: Any, previous: np.ndarray | None) -> tuple[np.ndarray, Any, Any]:  # fmt: skip
+        """The commands for the next step, the avoidance outputs and the guidance outputs.
+
+        previous : (N, 3) the commands being applied (their brake gives the current sink rate).
+        """
         if localization is None:
             pos, heading = self.truth[:, :3], self.truth[:, 6]
         elif beliefs is None:  # before the first step: each agent knows only itself
             pos, heading = localization.filters.position, localization.filters.heading
         else:
             pos, heading = beliefs.self_post, beliefs.heading
-        if avoidance is None:
-            return onboard.step(pos, heading), None
+        if guidance is None or (guidance.cfg.mode == "direct" and avoidance is None):
+            return onboard.step(pos, heading), None, None
         from controllers.avoidance import exact_beliefs
 
         if localization is None:
@@ -303,9 +325,13 @@ class Master:
             cov[np.arange(n), np.arange(n)] = localization.filters.position_cov
         else:
             mean, cov, known = beliefs.mean, beliefs.cov, beliefs.known
-        goals = np.broadcast_to(np.asarray(self.scenario.swarm.target_m, float), (self.n, 2))
-        out = avoidance.step(goals, heading, self.truth[:, 7].astype(int), mean, cov, known)
-        return out.commands, out
+        phase = self.truth[:, 7].astype(int)
+        sink = self.scenario.lowlevel.sink_open_mps - (0.0 if previous is None else previous[:, 2])
+        guided = guidance.step(self.t_ns / NS, phase, mean, known, sink)
+        if avoidance is None:
+            return onboard.step(pos, heading, guided.goals), None, guided
+        out = avoidance.step(guided.goals, heading, phase, mean, cov, known)
+        return out.commands, out, guided
 
     def _accumulate_errors(self, out: Any) -> None:
         """Running sums for self_loc_rmse_m and others_loc_rmse_m."""
@@ -360,11 +386,13 @@ class Master:
             frame, links = self._environment(0, 0)
             localization = self._localization(self.plant.kind)
             avoidance = self._avoidance(self.plant.kind)
+            guidance = self._guidance()
             beliefs = None
-            commands, avoid = self._commands(onboard, avoidance, localization, None)
+            commands, avoid, guided = self._commands(onboard, guidance, avoidance, localization,
+                                                     None, None)  # fmt: skip
             emergency_before = np.zeros(self.n, bool) if avoid is None else avoid.emergency
             view = StepView(0, 0, self.truth, previous, commands, wind, frame, links, [],
-                            self._event_log(0, None), beliefs, avoid)  # fmt: skip
+                            self._event_log(0, None), beliefs, avoid, guided)  # fmt: skip
             for obs in self.observers:
                 obs.observe(view)
             while self.t_ns < self.end_ns and not np.all(self.truth[:, 7] == 3):
@@ -387,7 +415,8 @@ class Master:
                                                 frame.rel_offset, links)  # fmt: skip
                     self._accumulate_errors(beliefs)
                 # 4-6. avoidance, guidance, low level
-                commands, avoid = self._commands(onboard, avoidance, localization, beliefs)
+                commands, avoid, guided = self._commands(onboard, guidance, avoidance,
+                                                         localization, beliefs, commands)  # fmt: skip
                 encounters = self.safety.observe(self.t_ns, previous, self.truth[:, :3])
                 events = self._event_log(self.t_ns, phase_before)
                 if avoid is not None:
@@ -395,7 +424,7 @@ class Master:
                         events.append(("WARNING", f"chute_{i:02d}: emergency", int(i)))
                     emergency_before = avoid.emergency
                 view = StepView(self.k, self.t_ns, self.truth, previous, commands, wind, frame,
-                                links, encounters, events, beliefs, avoid)  # fmt: skip
+                                links, encounters, events, beliefs, avoid, guided)  # fmt: skip
                 for obs in self.observers:  # 7. observers
                     obs.observe(view)
         except PlantError as err:

@@ -18,7 +18,7 @@ import math
 import tomllib
 from collections.abc import Iterable, Sequence
 from pathlib import Path
-from typing import Annotated, Any, Literal
+from typing import Annotated, Any, Literal, Union
 
 from pydantic import BaseModel, ConfigDict, Field, ValidationError, model_validator
 
@@ -54,6 +54,11 @@ Positive = Annotated[float, Field(gt=0)]
 NonNegative = Annotated[float, Field(ge=0)]
 Probability = Annotated[float, Field(ge=0, le=1)]
 Vec2 = Annotated[list[float], Field(min_length=2, max_length=2)]
+#: an LQR weight: a positive number (times I2) or a symmetric 2x2 matrix
+PositiveOrMatrix = Union[
+    Positive, Annotated[list[Annotated[list[float], Field(min_length=2, max_length=2)]],
+                        Field(min_length=2, max_length=2)]
+]
 Vec3 = Annotated[list[float], Field(min_length=3, max_length=3)]
 
 
@@ -173,12 +178,49 @@ class AvoidanceSection(_Section):
 
 
 class GuidanceSection(_Section):
-    mode: Literal["direct", "none"] = Field(
-        "direct",
-        description="direct: the goal of every agent is the target itself (through the avoidance "
-        "when enabled, from its own estimate when localization is enabled); "
-        "none: no commands (a ballistic drop, and plant-only benchmarks)",
+    mode: Literal["ik", "same", "direct", "none"] = Field(
+        "ik",
+        description="ik: LQR on the centroid + inverse kinematics with a postural task (the "
+        "report's chain); same: every agent applies the centroid's input; direct: the goal of "
+        "every agent is the target itself (the baseline); none: no commands (a ballistic drop)",
     )
+    horizon: Literal["to-ground", "infinite"] = Field(
+        "to-ground",
+        description="LQR horizon: the time to reach the ground at the current sink rate "
+        "(report eq. 5-6), or the steady-state gain (the original's dlqr)",
+    )
+    state_weight: PositiveOrMatrix = Field(50.0, description="LQR S: a number (times I2) or 2x2")
+    input_weight: PositiveOrMatrix = Field(0.1, description="LQR R: a number (times I2) or 2x2")
+    postural_target: Literal["centroid", "target"] = Field(
+        "centroid", description="IK postural task: each agent toward the desired centroid or the target"
+    )
+    postural_schedule: Literal["distance", "time"] = Field(
+        "distance",
+        description="postural weight w = w_max exp(-d / L) in the centroid's distance d to the "
+        "target (the report), or the original's logistic in the time since opening",
+    )
+    postural_weight: NonNegative = Field(1e-3, description="w_max of the postural weight")
+    postural_distance_m: Positive = Field(100.0, description="L of the distance schedule")
+    postural_rate_per_s: NonNegative = Field(0.05, description="rate of the time schedule")
+    damping: Positive = Field(
+        1e-3, description="IK damping β; in the formation's shape an agent moves the fraction "
+        "w²/(w² + β²) toward its postural target per step"
+    )
+    ik_max_iterations: Annotated[int, Field(ge=1, le=10_000)] = 50
+    ik_tolerance_m: Positive = Field(1e-6, description="IK stops when a step moves less")
+
+    @model_validator(mode="after")
+    def _weights(self) -> GuidanceSection:
+        for name in ("state_weight", "input_weight"):
+            value = getattr(self, name)
+            if isinstance(value, list):
+                m = [[float(v) for v in row] for row in value]
+                (a, b), (c, d) = m
+                if abs(b - c) > 1e-12 * max(1.0, abs(b), abs(c)):
+                    raise ValueError(f"{name} = {value}: the matrix must be symmetric")
+                if not (a > 0 and a * d - b * c > 0):
+                    raise ValueError(f"{name} = {value}: the matrix must be positive definite")
+        return self
 
 
 class LowLevelSection(_Section):

@@ -1,0 +1,333 @@
+"""High-level guidance of the swarm centroid (report §III-C, §IV-E.1-3, Algorithm 1): from each
+agent's beliefs to its goal, the point the avoidance and low-level control
+(:mod:`controllers.avoidance`) steer it toward.
+
+Every agent i with the canopy open, on its own beliefs:
+
+1. its estimate of the swarm centroid, c_i = the arithmetic mean of the horizontal positions of
+   the agents it knows (itself included);
+2. the LQR on the fictitious centroid, eq. (4): x_{k+1} = x_k + dt u_k, x = c - target, with
+   the cost (5) J = sum_k x_k' S x_k + u_k' R u_k; u_c = -K x with either
+   - ``horizon = "infinite"``: the steady-state gain (python-control ``dlqr``, as the original), or
+   - ``horizon = "to-ground"``: the time-varying gain K_t of (6), with r = ceil(z_i / (v dt))
+     steps to go (z_i the agent's altitude, v its current sink rate), from the backward
+     Riccati recursion P_0 = S (the landing error x_N' S x_N closes the sum; without it the last
+     input would be zero), K_r = (R + B'P_{r-1}B)^-1 B'P_{r-1}A,
+     P_r = S + A'P_{r-1}(A - B K_r);
+   the desired centroid is c_d = c_i + dt u_c;
+3. the goal:
+   - ``mode = "same"`` (same control, §III-C.1): the agent applies the centroid's input,
+     goal = p_i + dt u_c;
+   - ``mode = "ik"`` (inverse kinematics, §III-C.2, Algorithm 1): the positions x of the agents
+     i knows and believes still airborne minimize
+         E(x) = |c_d - f(x)|^2 + w^2 |x_d - x|^2 + beta^2 |x - x0|^2,
+     f the centroid of all known agents (the landed ones fixed), J = df/dx = (1/n)[I2 ... I2],
+     x_d the postural targets (every agent toward the desired centroid, or toward the target:
+     ``postural_target``), x0 the believed positions now; by damped least squares
+         dx = (J'J + (w^2 + beta^2) I)^-1 (J' e_c + w^2 e_x + beta^2 (x0 - x)),
+     x <- x + alpha dx with a backtracking line search on E (alpha = 1 first), until the step is
+     below ``ik_tolerance_m`` or after ``ik_max_iterations``; goal = agent i's own new position.
+     In the null space of J (the shape of the formation) the solution moves each agent the
+     fraction w^2 / (w^2 + beta^2) of the way to its postural target; along the centroid the
+     primary task dominates (its residual is about n (w^2 + beta^2) times the distances);
+   - ``mode = "direct"`` (the baseline): goal = the target.
+4. the postural weight grows as the centroid nears the target, exponentially, as the report says:
+   w = w_max exp(-|c_i - target| / L) (``postural_schedule = "distance"``); the original's
+   logistic in the time since opening, w = 2 w_max (1 / (1 + exp(-r t)) - 0.5), is
+   ``postural_schedule = "time"``.
+
+Differences from the original MATLAB code (reference notes §2.8, bugs 9 and 10), on purpose:
+
+- the finite-horizon gain of the report is implemented (the original used only ``dlqr``; its
+  ``lqr_finite.m`` used P_j on both sides of the recursion and was never called);
+- the IK stops on its own convergence (step below a tolerance) with an iteration cap; the
+  original stopped when |e_c|^2 < 0.1 OR |e_x|^2 < 10 with no cap, which left a lone agent
+  about 3 m short of the target (Table I row 1: 2.99 m with IK, 0.01 m without);
+- the damping beta and the postural weight w are separate (the report's Algorithm 1 writes w^2 in
+  both places, so the formation would collapse onto the postural targets in one iteration
+  whatever w), and the damping is a proper term of E, so the IK has a unique minimizer; the
+  postural weight schedule depends on the centroid's distance by default (time as an option);
+- the centroid the IK moves and the centroid the LQR steers are the same (the original's IK used
+  the unweighted mean of the seen agents while its LQR used the precision-weighted ĉ_i), and
+  agents believed landed stay fixed in it (their columns are not in J).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+
+import numpy as np
+
+__all__ = [
+    "GuidanceConfig",
+    "GuidanceOutput",
+    "Guidance",
+    "dlqr_gain",
+    "finite_horizon_gains",
+    "ik_solve",
+    "IkResult",
+    "postural_weight",
+]
+
+MODES = ("ik", "same", "direct")
+
+
+def _matrix(value: float | np.ndarray, name: str) -> np.ndarray:
+    m = np.asarray(value, float)
+    if m.ndim == 0:
+        m = float(m) * np.eye(2)
+    if m.shape != (2, 2) or not np.all(np.isfinite(m)):
+        raise ValueError(f"{name} must be a number or a 2x2 matrix, not {value!r}")
+    if not np.allclose(m, m.T):
+        raise ValueError(f"{name} must be symmetric: {m.tolist()}")
+    return m
+
+
+def dlqr_gain(dt: float, S: np.ndarray, R: np.ndarray) -> np.ndarray:
+    """The infinite-horizon gain K (u = -K x) of x+ = x + dt u with the cost (5) (python-control)."""
+    import control
+
+    K, _, _ = control.dlqr(np.eye(2), dt * np.eye(2), S, R)
+    return np.asarray(K, float)
+
+
+def finite_horizon_gains(dt: float, S: np.ndarray, R: np.ndarray, steps: int,
+                         terminal: np.ndarray | None = None) -> np.ndarray:  # fmt: skip
+    """Time-varying LQR gains of x+ = x + dt u for a horizon of ``steps`` inputs.
+
+    Returns K (steps, 2, 2) where K[r - 1] is the gain to apply with r inputs to go
+    (u = -K[r-1] x), minimizing sum_{k<N} x_k'S x_k + u_k'R u_k + x_N' S_N x_N with S_N =
+    ``terminal`` (default S).
+    """
+    if steps < 1:
+        raise ValueError("steps must be >= 1")
+    A, B = np.eye(2), dt * np.eye(2)
+    P = _matrix(S if terminal is None else terminal, "terminal")
+    out = np.empty((steps, 2, 2))
+    for r in range(steps):
+        K = np.linalg.solve(R + B.T @ P @ B, B.T @ P @ A)
+        P = S + A.T @ P @ (A - B @ K)
+        P = 0.5 * (P + P.T)
+        out[r] = K
+    return out
+
+
+def postural_weight(schedule: str, w_max: float, distance_m: float, scale_m: float,
+                    since_open_s: float, rate_per_s: float) -> float:  # fmt: skip
+    """The postural weight w: exponential in the centroid's distance, or the original's logistic
+    in the time since the canopy opened."""
+    if schedule == "distance":
+        return w_max * math.exp(-max(distance_m, 0.0) / scale_m)
+    if schedule == "time":
+        return 2.0 * w_max * (1.0 / (1.0 + math.exp(-rate_per_s * max(since_open_s, 0.0))) - 0.5)
+    raise ValueError(f"postural_schedule must be distance or time, not {schedule!r}")
+
+
+@dataclass(frozen=True)
+class IkResult:
+    x: np.ndarray  # (m, 2) the new positions of the movable agents
+    centroid_error_m: float  # |c_d - f(x)| at the end
+    iterations: int
+    converged: bool
+
+
+def ik_solve(x0: np.ndarray, fixed: np.ndarray, desired: np.ndarray, postural: np.ndarray,
+             w: float, beta: float, tolerance_m: float = 1e-6, max_iterations: int = 50,
+             alpha: float = 1.0) -> IkResult:  # fmt: skip
+    """Algorithm 1: damped least squares on the centroid task plus the postural task.
+
+    x0 : (m, 2) movable agents now; fixed : (f, 2) agents that do not move (landed), part of the
+    centroid; desired : (2,) desired centroid c_d; postural : (m, 2) postural targets x_d;
+    w : postural weight; beta : damping (> 0); alpha : the first step of the line search.
+
+    The normal matrix J'J + lam I with J = (1/n)[I2 ... I2] (n = m + f) is inverted in closed
+    form per coordinate (Sherman-Morrison): (lam I + 11'/n^2)^-1 = (I - 11'/(n^2 lam + m)) / lam.
+    """
+    x0 = np.asarray(x0, float)
+    fixed = np.asarray(fixed, float).reshape(-1, 2)
+    desired = np.asarray(desired, float)
+    postural = np.asarray(postural, float)
+    m, n = len(x0), len(x0) + len(fixed)
+    if m == 0:
+        raise ValueError("no movable agent")
+    if not beta > 0:
+        raise ValueError("beta must be > 0")
+    fixed_sum = fixed.sum(axis=0)
+    w2, b2 = w * w, beta * beta
+    lam = w2 + b2
+
+    def energy(x: np.ndarray) -> float:
+        e_c = desired - (x.sum(axis=0) + fixed_sum) / n
+        return float(e_c @ e_c + w2 * np.sum((postural - x) ** 2) + b2 * np.sum((x - x0) ** 2))
+
+    x = x0.copy()
+    e_now = energy(x)
+    iterations, converged = 0, False
+    while iterations < max_iterations:
+        iterations += 1
+        e_c = desired - (x.sum(axis=0) + fixed_sum) / n
+        g = e_c / n + w2 * (postural - x) + b2 * (x0 - x)  # J'e_c + w^2 e_x + beta^2 (x0 - x)
+        dx = (g - g.sum(axis=0) / (n * n * lam + m)) / lam
+        step = alpha
+        while True:
+            trial = x + step * dx
+            e_trial = energy(trial)
+            if e_trial <= e_now or step < 1e-6:
+                break
+            step *= 0.5
+        moved = float(np.max(np.abs(trial - x)))
+        x, e_now = trial, e_trial
+        if moved < tolerance_m:
+            converged = True
+            break
+    e_c = desired - (x.sum(axis=0) + fixed_sum) / n
+    return IkResult(x=x, centroid_error_m=float(np.linalg.norm(e_c)), iterations=iterations,
+                    converged=converged)  # fmt: skip
+
+
+@dataclass(frozen=True)
+class GuidanceConfig:
+    """Parameters of the guidance (validated once)."""
+
+    mode: str  # "ik" | "same" | "direct"
+    target_xy: tuple[float, float]
+    dt: float = 1.0
+    state_weight: float | tuple = 50.0  # S (number = times I2), report §IV-E.1 / original
+    input_weight: float | tuple = 0.1  # R
+    horizon: str = "to-ground"  # "to-ground" | "infinite"
+    sink_open_mps: float = 4.871
+    postural_target: str = "centroid"  # "centroid" (desired centroid) | "target"
+    postural_schedule: str = "distance"  # "distance" | "time"
+    postural_weight: float = 1e-3  # w_max
+    postural_distance_m: float = 100.0  # L of w = w_max exp(-d / L)
+    postural_rate_per_s: float = 0.05  # r of the time schedule (original 0.05)
+    damping: float = 1e-3  # beta (original 1e-3)
+    ik_tolerance_m: float = 1e-6
+    ik_max_iterations: int = 50
+    landed_altitude_m: float = 0.5  # agents believed below this are fixed in the IK
+
+    def __post_init__(self) -> None:
+        if self.mode not in MODES:
+            raise ValueError(f"mode must be one of {MODES}, not {self.mode!r}")
+        if self.horizon not in ("to-ground", "infinite"):
+            raise ValueError(f"horizon must be to-ground or infinite, not {self.horizon!r}")
+        if self.postural_target not in ("centroid", "target"):
+            raise ValueError(f"postural_target must be centroid or target, not {self.postural_target!r}")
+        if self.postural_schedule not in ("distance", "time"):
+            raise ValueError(f"postural_schedule must be distance or time, not {self.postural_schedule!r}")
+        for name in ("dt", "sink_open_mps", "postural_distance_m", "damping", "ik_tolerance_m"):
+            if not getattr(self, name) > 0:
+                raise ValueError(f"{name} must be > 0")
+        if self.postural_weight < 0 or self.postural_rate_per_s < 0:
+            raise ValueError("postural_weight and postural_rate_per_s must be >= 0")
+        if self.ik_max_iterations < 1:
+            raise ValueError("ik_max_iterations must be >= 1")
+        S = _matrix(self.state_weight, "state_weight")
+        R = _matrix(self.input_weight, "input_weight")
+        if np.min(np.linalg.eigvalsh(S)) < 0:
+            raise ValueError("state_weight S must be positive semi-definite")
+        if np.min(np.linalg.eigvalsh(R)) <= 0:
+            raise ValueError("input_weight R must be positive definite")
+
+    @property
+    def S(self) -> np.ndarray:
+        return _matrix(self.state_weight, "state_weight")
+
+    @property
+    def R(self) -> np.ndarray:
+        return _matrix(self.input_weight, "input_weight")
+
+
+@dataclass
+class GuidanceOutput:
+    """The step's guidance; N agents (rows of agents not guided hold their own position)."""
+
+    mode: str
+    goals: np.ndarray  # (N, 2) the goal handed to the avoidance / low level
+    centroid: np.ndarray  # (N, 2) each agent's centroid estimate c_i
+    desired_centroid: np.ndarray  # (N, 2) c_d = c_i + dt u_c
+    input: np.ndarray  # (N, 2) u_c, the centroid's input
+    gain: np.ndarray  # (N,) K[0, 0] used (the gains are isotropic for S, R multiples of I)
+    horizon_steps: np.ndarray  # (N,) steps to go (0: infinite horizon)
+    weight: np.ndarray  # (N,) postural weight w (IK)
+    iterations: np.ndarray  # (N,) IK iterations
+    ik_error_m: np.ndarray  # (N,) |c_d - f(x)| after the IK
+    guided: np.ndarray = field(default_factory=lambda: np.zeros(0, bool))  # (N,) canopy open
+
+
+@dataclass
+class Guidance:
+    """The guidance block of N agents. State: each agent's opening time (time schedule)."""
+
+    cfg: GuidanceConfig
+    _opened_s: dict[int, float] = field(default_factory=dict)
+    _gains: np.ndarray | None = None
+    _K_inf: np.ndarray | None = None
+
+    def gain(self, steps_to_go: int) -> np.ndarray:
+        """The gain with ``steps_to_go`` inputs left (0 or "infinite" horizon: steady state)."""
+        cfg = self.cfg
+        if cfg.horizon == "infinite" or steps_to_go <= 0:
+            if self._K_inf is None:
+                self._K_inf = dlqr_gain(cfg.dt, cfg.S, cfg.R)
+            return self._K_inf
+        if self._gains is None or len(self._gains) < steps_to_go:
+            size = max(steps_to_go, 2 * (0 if self._gains is None else len(self._gains)), 64)
+            self._gains = finite_horizon_gains(cfg.dt, cfg.S, cfg.R, size)
+        return self._gains[steps_to_go - 1]
+
+    def step(self, t_s: float, phase: np.ndarray, mean: np.ndarray, known: np.ndarray,
+             sink_mps: np.ndarray | None = None) -> GuidanceOutput:  # fmt: skip
+        """Goals for the next step.
+
+        t_s : time, s; phase : (N,) the agents' own phases (2 = canopy open); mean (N, N, 3),
+        known (N, N): beliefs (own position mean[i, i]); sink_mps : (N,) each agent's current
+        sink rate (default the open-canopy rate), for the to-ground horizon.
+        """
+        cfg = self.cfg
+        n = len(phase)
+        own = np.einsum("iik->ik", mean)
+        target = np.asarray(cfg.target_xy, float)
+        goals = own[:, :2].copy()
+        centroid, desired, u = goals.copy(), goals.copy(), np.zeros((n, 2))
+        gain = np.zeros(n)
+        horizon = np.zeros(n, int)
+        weight, ik_err = np.zeros(n), np.zeros(n)
+        iterations = np.zeros(n, int)
+        guided = np.asarray(phase) == 2
+        sink = np.broadcast_to(cfg.sink_open_mps if sink_mps is None else np.asarray(sink_mps, float), (n,))
+        for i in np.flatnonzero(guided):
+            self._opened_s.setdefault(int(i), t_s)
+            seen = np.flatnonzero(known[i])
+            xy = mean[i, seen, :2]
+            c = xy.mean(axis=0)
+            centroid[i] = c
+            if cfg.horizon == "to-ground":
+                rate = max(float(sink[i]), 1e-3)
+                horizon[i] = max(1, math.ceil(max(own[i, 2], 0.0) / (rate * cfg.dt) - 1e-9))
+            K = self.gain(int(horizon[i]))
+            gain[i] = K[0, 0]
+            u[i] = -K @ (c - target)
+            c_d = c + cfg.dt * u[i]
+            desired[i] = c_d
+            if cfg.mode == "direct":
+                goals[i] = target
+            elif cfg.mode == "same":
+                goals[i] = own[i, :2] + cfg.dt * u[i]
+            else:
+                movable = (mean[i, seen, 2] > cfg.landed_altitude_m) | (seen == i)
+                x0, fixed = xy[movable], xy[~movable]
+                post = target if cfg.postural_target == "target" else c_d
+                w = postural_weight(cfg.postural_schedule, cfg.postural_weight,
+                                    float(np.linalg.norm(c - target)), cfg.postural_distance_m,
+                                    t_s - self._opened_s[int(i)], cfg.postural_rate_per_s)  # fmt: skip
+                res = ik_solve(x0, fixed, c_d, np.broadcast_to(post, x0.shape), w, cfg.damping,
+                               cfg.ik_tolerance_m, cfg.ik_max_iterations)  # fmt: skip
+                me = int(np.flatnonzero(seen[movable] == i)[0])
+                goals[i] = res.x[me]
+                weight[i], iterations[i], ik_err[i] = w, res.iterations, res.centroid_error_m
+        return GuidanceOutput(mode=cfg.mode, goals=goals, centroid=centroid,
+                              desired_centroid=desired, input=u, gain=gain,
+                              horizon_steps=horizon, weight=weight, iterations=iterations,
+                              ik_error_m=ik_err, guided=guided)  # fmt: skip
