@@ -81,7 +81,7 @@ def _matrix(value: float | np.ndarray, name: str) -> np.ndarray:
         raise ValueError(f"{name} must be a number or a 2x2 matrix, not {value!r}")
     if not np.allclose(m, m.T):
         raise ValueError(f"{name} must be symmetric: {m.tolist()}")
-    return m
+    return 0.5 * (m + m.T)
 
 
 def dlqr_gain(dt: float, S: np.ndarray, R: np.ndarray) -> np.ndarray:
@@ -102,8 +102,9 @@ def finite_horizon_gains(dt: float, S: np.ndarray, R: np.ndarray, steps: int,
     """
     if steps < 1:
         raise ValueError("steps must be >= 1")
+    S, R = _matrix(S, "S"), _matrix(R, "R")
     A, B = np.eye(2), dt * np.eye(2)
-    P = _matrix(S if terminal is None else terminal, "terminal")
+    P = S if terminal is None else _matrix(terminal, "terminal")
     out = np.empty((steps, 2, 2))
     for r in range(steps):
         K = np.linalg.solve(R + B.T @ P @ B, B.T @ P @ A)
@@ -205,7 +206,7 @@ class GuidanceConfig:
     damping: float = 1e-3  # beta (original 1e-3)
     ik_tolerance_m: float = 1e-6
     ik_max_iterations: int = 50
-    landed_altitude_m: float = 0.5  # agents believed below this are fixed in the IK
+    landed_altitude_m: float = 0.5  # agents believed at or below this (+ 3 σ_z) are fixed in the IK
 
     def __post_init__(self) -> None:
         if self.mode not in MODES:
@@ -219,8 +220,14 @@ class GuidanceConfig:
         for name in ("dt", "sink_open_mps", "postural_distance_m", "damping", "ik_tolerance_m"):
             if not getattr(self, name) > 0:
                 raise ValueError(f"{name} must be > 0")
-        if self.postural_weight < 0 or self.postural_rate_per_s < 0:
-            raise ValueError("postural_weight and postural_rate_per_s must be >= 0")
+        for name in ("postural_weight", "postural_rate_per_s", "landed_altitude_m"):
+            if not getattr(self, name) >= 0:  # also NaN
+                raise ValueError(f"{name} must be >= 0")
+        target = np.asarray(self.target_xy, float)
+        if target.shape != (2,) or not np.all(np.isfinite(target)):
+            raise ValueError(f"target_xy must be two finite numbers, not {self.target_xy!r}")
+        if not isinstance(self.ik_max_iterations, (int, np.integer)):
+            raise ValueError("ik_max_iterations must be an integer")
         if self.ik_max_iterations < 1:
             raise ValueError("ik_max_iterations must be >= 1")
         S = _matrix(self.state_weight, "state_weight")
@@ -262,6 +269,9 @@ class Guidance:
 
     cfg: GuidanceConfig
     _opened_s: dict[int, float] = field(default_factory=dict)
+    #: landed memory: _landed_xy[i, j] where agent i last believed agent j on the ground
+    _landed_xy: np.ndarray | None = None
+    _landed: np.ndarray | None = None
     _gains: np.ndarray | None = None
     _K_inf: np.ndarray | None = None
 
@@ -277,17 +287,42 @@ class Guidance:
             self._gains = finite_horizon_gains(cfg.dt, cfg.S, cfg.R, size)
         return self._gains[steps_to_go - 1]
 
+    def _remember_landed(self, mean: np.ndarray, known: np.ndarray, cov: np.ndarray | None
+                         ) -> None:  # fmt: skip
+        """Remember where each agent believed the others landed (they no longer move)."""
+        n = len(known)
+        if self._landed is None or self._landed.shape != (n, n):
+            self._landed = np.zeros((n, n), bool)
+            self._landed_xy = np.zeros((n, n, 2))
+        limit = self.cfg.landed_altitude_m
+        if cov is not None:
+            limit = limit + 3.0 * np.sqrt(np.maximum(cov[:, :, 2, 2], 0.0))
+        down = known & (mean[:, :, 2] <= limit)
+        np.fill_diagonal(down, False)
+        self._landed |= down
+        assert self._landed_xy is not None
+        self._landed_xy[down] = mean[down][:, :2]
+
     def step(self, t_s: float, phase: np.ndarray, mean: np.ndarray, known: np.ndarray,
-             sink_mps: np.ndarray | None = None) -> GuidanceOutput:  # fmt: skip
+             sink_mps: np.ndarray | None = None, cov: np.ndarray | None = None
+             ) -> GuidanceOutput:  # fmt: skip
         """Goals for the next step.
 
         t_s : time, s; phase : (N,) the agents' own phases (2 = canopy open); mean (N, N, 3),
         known (N, N): beliefs (own position mean[i, i]); sink_mps : (N,) each agent's current
-        sink rate (default the open-canopy rate), for the to-ground horizon.
+        sink rate (default the open-canopy rate), for the to-ground horizon; cov (N, N, 3, 3):
+        the beliefs' covariances (an agent is believed landed when its altitude is below
+        ``landed_altitude_m`` + 3 σ_z).
+
+        An agent believed landed stays in the centroid of the agents that saw it land, at the
+        place they last saw it, also once it is out of their sensing range (its belief would
+        otherwise be dropped and the centroid would forget it).
         """
         cfg = self.cfg
         n = len(phase)
         own = np.einsum("iik->ik", mean)
+        self._remember_landed(mean, known, cov)
+        assert self._landed is not None and self._landed_xy is not None
         target = np.asarray(cfg.target_xy, float)
         goals = own[:, :2].copy()
         centroid, desired, u = goals.copy(), goals.copy(), np.zeros((n, 2))
@@ -299,8 +334,9 @@ class Guidance:
         sink = np.broadcast_to(cfg.sink_open_mps if sink_mps is None else np.asarray(sink_mps, float), (n,))
         for i in np.flatnonzero(guided):
             self._opened_s.setdefault(int(i), t_s)
-            seen = np.flatnonzero(known[i])
-            xy = mean[i, seen, :2]
+            seen = np.flatnonzero(known[i] | self._landed[i])
+            xy = np.where(known[i, seen, None], mean[i, seen, :2], self._landed_xy[i, seen])
+            landed = self._landed[i, seen]
             c = xy.mean(axis=0)
             centroid[i] = c
             if cfg.horizon == "to-ground":
@@ -316,7 +352,7 @@ class Guidance:
             elif cfg.mode == "same":
                 goals[i] = own[i, :2] + cfg.dt * u[i]
             else:
-                movable = (mean[i, seen, 2] > cfg.landed_altitude_m) | (seen == i)
+                movable = ~landed | (seen == i)
                 x0, fixed = xy[movable], xy[~movable]
                 post = target if cfg.postural_target == "target" else c_d
                 w = postural_weight(cfg.postural_schedule, cfg.postural_weight,

@@ -327,7 +327,7 @@ class Master:
             mean, cov, known = beliefs.mean, beliefs.cov, beliefs.known
         phase = self.truth[:, 7].astype(int)
         sink = self.scenario.lowlevel.sink_open_mps - (0.0 if previous is None else previous[:, 2])
-        guided = guidance.step(self.t_ns / NS, phase, mean, known, sink)
+        guided = guidance.step(self.t_ns / NS, phase, mean, known, sink, cov)
         if avoidance is None:
             return onboard.step(pos, heading, guided.goals), None, guided
         out = avoidance.step(guided.goals, heading, phase, mean, cov, known)
