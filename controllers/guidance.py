@@ -68,6 +68,7 @@ __all__ = [
     "ik_solve",
     "IkResult",
     "postural_weight",
+    "keep_clear",
 ]
 
 MODES = ("ik", "same", "direct")
@@ -123,6 +124,30 @@ def postural_weight(schedule: str, w_max: float, distance_m: float, scale_m: flo
     if schedule == "time":
         return 2.0 * w_max * (1.0 / (1.0 + math.exp(-rate_per_s * max(since_open_s, 0.0))) - 0.5)
     raise ValueError(f"postural_schedule must be distance or time, not {schedule!r}")
+
+
+def keep_clear(goal: np.ndarray, position: np.ndarray, taken: np.ndarray, clearance: float,
+               passes: int = 3) -> np.ndarray:  # fmt: skip
+    """The goal pushed out of the discs of radius ``clearance`` round the landing spots already
+    taken (radially from the spot; from the agent's side when the goal is on the spot)."""
+    g = np.asarray(goal, float).copy()
+    for _ in range(passes):
+        moved = False
+        for spot in np.asarray(taken, float).reshape(-1, 2):
+            d = g - spot
+            r = float(np.hypot(*d))
+            if r >= clearance:
+                continue
+            if r < 1e-9:
+                d = np.asarray(position, float) - spot
+                r = float(np.hypot(*d))
+                if r < 1e-9:
+                    d, r = np.array([1.0, 0.0]), 1.0
+            g = spot + clearance * d / r
+            moved = True
+        if not moved:
+            break
+    return g
 
 
 @dataclass(frozen=True)
@@ -207,6 +232,7 @@ class GuidanceConfig:
     ik_tolerance_m: float = 1e-6
     ik_max_iterations: int = 50
     landed_altitude_m: float = 0.5  # agents believed at or below this (+ 3 σ_z) are fixed in the IK
+    landed_clearance_m: float = 15.0  # goals are kept this far from agents believed landed
 
     def __post_init__(self) -> None:
         if self.mode not in MODES:
@@ -220,7 +246,8 @@ class GuidanceConfig:
         for name in ("dt", "sink_open_mps", "postural_distance_m", "damping", "ik_tolerance_m"):
             if not getattr(self, name) > 0:
                 raise ValueError(f"{name} must be > 0")
-        for name in ("postural_weight", "postural_rate_per_s", "landed_altitude_m"):
+        for name in ("postural_weight", "postural_rate_per_s", "landed_altitude_m",
+                     "landed_clearance_m"):
             if not getattr(self, name) >= 0:  # also NaN
                 raise ValueError(f"{name} must be >= 0")
         target = np.asarray(self.target_xy, float)
@@ -363,6 +390,8 @@ class Guidance:
                 me = int(np.flatnonzero(seen[movable] == i)[0])
                 goals[i] = res.x[me]
                 weight[i], iterations[i], ik_err[i] = w, res.iterations, res.centroid_error_m
+            if cfg.landed_clearance_m > 0 and landed.any():
+                goals[i] = keep_clear(goals[i], own[i, :2], xy[landed], cfg.landed_clearance_m)
         return GuidanceOutput(mode=cfg.mode, goals=goals, centroid=centroid,
                               desired_centroid=desired, input=u, gain=gain,
                               horizon_steps=horizon, weight=weight, iterations=iterations,

@@ -6,10 +6,15 @@ Topics (JSON unless noted; log time = simulation time):
   /chute_XX/gps        GPS fix (only when one arrived), /chute_XX/compass heading measurement
   /chute_XX/relative   the agents measured this step and the measured offsets
   /chute_XX/location   foxglove.LocationFix (map), from swarm.origin_lla
+  /chute_XX/avoidance  cell, weighted centroid, goal, emergency ("avoidance" group)
+  /chute_XX/guidance   the guidance's centroid estimate, desired centroid, goal, LQR input and
+                       gain, horizon, postural weight, IK iterations and error ("guidance")
   /swarm/centroid      true centroid and its horizontal distance to the target
   /swarm/graph         this step's communication links
   /swarm/metrics       running safety figures
-  /swarm/scene         foxglove.SceneUpdate: canopies, trails, target, links
+  /swarm/scene         foxglove.SceneUpdate: canopies, trails, target, links, the track of
+                       the true centroid (mean of the positions, so at the mean altitude) and
+                       a cross at the mean desired centroid of the guided agents (guidance)
   /tf                  foxglove.FrameTransforms world -> chute_XX
   /events              foxglove.Log: phase changes, GPS loss, landing, near miss, collision,
                        plant failure
@@ -58,11 +63,16 @@ from . import __version__
 from .contract import KIND_INPUTS
 from .recorder import Recorder, write_layout
 from .scene import (
+    CENTROID_COLOR,
+    CENTROID_TRACK_ID,
+    DESIRED_CENTROID_COLOR,
+    DESIRED_CENTROID_ID,
     EVENTS_TOPIC,
     SCENE_TOPIC,
     TRANSFORMS_TOPIC,
     agent_name,
     agent_topic,
+    cross_entity_bytes,
     ellipse_rings,
     frame_transforms_bytes,
     line_entity_bytes,
@@ -76,6 +86,7 @@ if TYPE_CHECKING:
 
 __all__ = [
     "BeliefsRecord",
+    "GuidanceRecord",
     "LogObserver",
     "LogSetup",
     "LogWriter",
@@ -149,6 +160,19 @@ AVOIDANCE_FIELDS = ("z_min", "centroid_x", "centroid_y", "goal_x", "goal_y", "em
 AVOIDANCE_SCHEMA = _object_schema(
     "cosim.Avoidance", {**{k: "number" for k in AVOIDANCE_FIELDS}, "emergency": "integer"}
 )
+_XY_SCHEMA = {"type": "object", "properties": {"x": {"type": "number"}, "y": {"type": "number"}}}
+_GUIDANCE_XY = ("centroid", "desired_centroid", "ik_target", "input")
+GUIDANCE_SCHEMA = {
+    "title": "cosim.Guidance",
+    "type": "object",
+    "properties": {
+        "mode": {"type": "string"}, "guided": {"type": "boolean"},
+        **{k: _XY_SCHEMA for k in _GUIDANCE_XY},
+        "gain": {"type": "number"}, "horizon_steps": {"type": "integer"},
+        "postural_weight": {"type": "number"}, "ik_iterations": {"type": "integer"},
+        "ik_error_m": {"type": "number"},
+    },
+}  # fmt: skip
 METRICS_SCHEMA = _object_schema(
     "cosim.SwarmMetrics",
     {"landed": "integer", "min_separation_m": "number", "collisions": "integer",
@@ -251,6 +275,29 @@ class AvoidanceRecord(NamedTuple):
     emergency: np.ndarray  # (N,) bool
 
 
+class GuidanceRecord(NamedTuple):
+    """The logged part of a step's guidance (``controllers.guidance.GuidanceOutput``); N agents
+    (the rows of an agent not guided hold its own position and zeros)."""
+
+    mode: str  # "ik" | "same" | "direct"
+    goals: np.ndarray  # (N, 2) the goal handed to the avoidance (the IK's solution in "ik")
+    centroid: np.ndarray  # (N, 2) each agent's centroid estimate c_i
+    desired_centroid: np.ndarray  # (N, 2) c_d = c_i + dt u_c
+    input: np.ndarray  # (N, 2) u_c, the centroid's LQR input, m/s
+    gain: np.ndarray  # (N,) K[0, 0]
+    horizon_steps: np.ndarray  # (N,) int, steps to go (0: infinite horizon)
+    weight: np.ndarray  # (N,) the IK's postural weight w
+    iterations: np.ndarray  # (N,) int, IK iterations
+    ik_error_m: np.ndarray  # (N,) |c_d - f(x)| after the IK
+    guided: np.ndarray  # (N,) bool, canopy open
+
+
+def guidance_record(out: Any) -> GuidanceRecord:
+    return GuidanceRecord(out.mode, out.goals, out.centroid, out.desired_centroid, out.input,
+                          out.gain, out.horizon_steps, out.weight, out.iterations,
+                          out.ik_error_m, out.guided)  # fmt: skip
+
+
 def _rings(polygons: list[Any]) -> tuple[np.ndarray, np.ndarray]:
     """Exterior vertices of shapely polygons (None or empty: 0), concatenated, and counts."""
     rings = [np.asarray(p.exterior.coords)[:-1, :2] if p is not None and not p.is_empty
@@ -288,6 +335,7 @@ class StepRecord(NamedTuple):
     links: np.ndarray | None = None  # (E, 2)
     beliefs: BeliefsRecord | None = None
     avoidance: AvoidanceRecord | None = None
+    guidance: GuidanceRecord | None = None
     #: safety figures so far: min separation (m; -1: none yet), collisions, near misses
     safety: tuple[float, int, int] = (-1.0, 0, 0)
 
@@ -315,13 +363,16 @@ def step_record(setup: LogSetup, view: StepView, safety: Any) -> StepRecord | No
     avoid = None
     if view.avoidance is not None and "avoidance" in groups:
         avoid = avoidance_record(view.avoidance)
+    guided = None
+    if view.guidance is not None and "guidance" in groups:
+        guided = guidance_record(view.guidance)
     return StepRecord(
         view.k, view.t_ns, events, encounters, view.truth,
         view.commands if commands else None, view.wind if commands else None,
         sensors.gps if sensors else None, sensors.gps_valid if sensors else None,
         sensors.compass if sensors else None, sensors.rel_pairs if sensors else None,
         sensors.rel_offset if sensors else None,
-        view.links if "graph" in groups or "scene" in groups else None, beliefs, avoid,
+        view.links if "graph" in groups or "scene" in groups else None, beliefs, avoid, guided,
         (min_sep, int(safety.collisions), int(safety.near_misses)),
     )  # fmt: skip
 
@@ -347,7 +398,8 @@ class LogWriter:
         self.origin = setup.origin
         self.target = setup.target
         self.command_fields = (*self.command_names, "wind_x", "wind_y", "wind_z")
-        self.trail = np.empty((n, setup.trail_len, 3))  # the last trail_len positions per agent
+        # the last trail_len positions of each agent (rows 0..N-1) and of the true centroid (N)
+        self.trail = np.empty((n + 1, setup.trail_len, 3))
         self.trail_count = 0
         self.canopy_radius_m = setup.canopy_radius_m
         self.names = [agent_name(i) for i in range(n)]
@@ -355,7 +407,7 @@ class LogWriter:
             name: [agent_topic(i, name) for i in range(n)]
             for name in ("truth", "command", "gps", "compass", "relative", "location",
                            "estimate", "estimate_fused", "estimate_error", "beliefs",
-                           "centroid_estimate", "avoidance")
+                           "centroid_estimate", "avoidance", "guidance")
         }  # fmt: skip
         self.t_ns = 0  # time of the last record written
         self.recorder = Recorder(setup.path)
@@ -382,10 +434,12 @@ class LogWriter:
             rec.write_proto(EVENTS_TOPIC, log_message(t, level, text, "safety"), t)
         if record.k % self.decimation:
             return
+        n = self.n
         truth = record.truth
         assert truth is not None
         pos = truth[:, :3]
-        self._append_trail(pos)
+        centroid = pos.mean(axis=0)  # the true centroid, at the mean altitude
+        self._append_trail(pos, centroid)
         topics = self.topics
         if "truth" in self.groups:
             rec.write_json_rows(
@@ -410,21 +464,23 @@ class LogWriter:
             for i, topic in enumerate(topics["relative"]):
                 rec.write_json(topic, "cosim.Relative", RELATIVE_SCHEMA,
                                {"agents": agents[i], "offsets": offsets[i]}, t)  # fmt: skip
-        ellipses: list[tuple[str, bytes]] = []
+        extra: list[tuple[str, bytes]] = []  # scene entities besides canopies, trails, links
         b = record.beliefs
         if b is not None:  # recorded only with the "estimates" group
             self_post = np.einsum("iik->ik", b.mean)
             self._write_estimates(rec, t, truth, b, self_post)
             if "scene" in self.groups:
                 rings = ellipse_rings(self_post, b.self_post_cov[:, :2, :2], 3.0, 24)
-                ellipses = [
+                extra = [
                     (f"{name}/ellipse",
                      line_entity_bytes(f"{name}/ellipse", t, ring, ELLIPSE_COLOR))
                     for name, ring in zip(self.names, rings, strict=True)
                 ]  # fmt: skip
         if record.avoidance is not None:
-            ellipses += self._write_avoidance(rec, t, truth, record.avoidance)
-        cx, cy, cz = pos.mean(axis=0).tolist()
+            extra += self._write_avoidance(rec, t, truth, record.avoidance)
+        cx, cy, cz = centroid.tolist()
+        if record.guidance is not None:
+            extra += self._write_guidance(rec, t, record.guidance, cz)
         rec.write_json("/swarm/centroid", "cosim.Centroid", CENTROID_SCHEMA, {
             "x": cx, "y": cy, "z": cz,
             "target_error_m": math.hypot(cx - self.target[0], cy - self.target[1])}, t)  # fmt: skip
@@ -443,15 +499,19 @@ class LogWriter:
                 "landed": int(np.count_nonzero(truth[:, 7] == 3)), "min_separation_m": min_sep,
                 "collisions": collisions, "near_misses": near_misses}, t)  # fmt: skip
         if "scene" in self.groups:
+            track = self.trail[n, : self.trail_count]
+            extra.append(
+                (CENTROID_TRACK_ID, line_entity_bytes(CENTROID_TRACK_ID, t, track, CENTROID_COLOR))
+            )
             scene = scene_update_bytes(
                 t,
                 pos,
                 truth[:, 7].astype(int),
-                self.trail[:, : self.trail_count],
+                self.trail[:n, : self.trail_count],
                 self.target,
                 record.links,
                 canopy_radius_m=self.canopy_radius_m,
-                extra_entity_bytes=ellipses,
+                extra_entity_bytes=extra,
             )
             rec.write_proto_bytes(SCENE_TOPIC, SceneUpdate, scene, t)
             rec.write_proto_bytes(TRANSFORMS_TOPIC, FrameTransforms,
@@ -492,6 +552,33 @@ class LogWriter:
                             AVOIDANCE_FIELDS, rows, t)  # fmt: skip
         return entities
 
+    def _write_guidance(self, rec: Recorder, t: int, g: GuidanceRecord, z: float
+                        ) -> list[tuple[str, bytes]]:  # fmt: skip
+        """Per agent /chute_XX/guidance; returns the scene's cross at the desired centroid (the
+        mean of the guided agents' c_d, at height ``z``; no agent guided: an empty entity)."""
+        xy = [a.tolist() for a in (g.centroid, g.desired_centroid, g.goals, g.input)]
+        rows = zip(*xy, g.guided.tolist(), g.gain.tolist(), g.horizon_steps.tolist(),
+                   g.weight.tolist(), g.iterations.tolist(), g.ik_error_m.tolist(),
+                   strict=True)  # fmt: skip
+        for topic, (c, c_d, goal, u, guided, gain, steps, w, its, err) in zip(
+            self.topics["guidance"], rows, strict=True
+        ):
+            rec.write_json(topic, "cosim.Guidance", GUIDANCE_SCHEMA, {
+                "mode": g.mode, "guided": guided, "centroid": {"x": c[0], "y": c[1]},
+                "desired_centroid": {"x": c_d[0], "y": c_d[1]},
+                "ik_target": {"x": goal[0], "y": goal[1]}, "input": {"x": u[0], "y": u[1]},
+                "gain": gain, "horizon_steps": steps, "postural_weight": w,
+                "ik_iterations": its, "ik_error_m": err}, t)  # fmt: skip
+        if "scene" not in self.groups:
+            return []
+        center = None
+        if g.guided.any():
+            x, y = g.desired_centroid[g.guided].mean(axis=0).tolist()
+            center = (x, y, z)
+        cross = cross_entity_bytes(DESIRED_CENTROID_ID, t, center, 2.0 * self.canopy_radius_m,
+                                   DESIRED_CENTROID_COLOR)  # fmt: skip
+        return [(DESIRED_CENTROID_ID, cross)]
+
     def _write_estimates(self, rec: Recorder, t: int, truth: np.ndarray, b: BeliefsRecord,
                          post: np.ndarray) -> None:  # fmt: skip
         """Per agent: the KF/EKF estimate before consensus (with σ and NIS; -1: no update),
@@ -526,14 +613,18 @@ class LogWriter:
                 "agents": js.tolist(), "means": b.mean[i, js].tolist(),
                 "sigmas": sig[i, js].tolist()}, t)  # fmt: skip
 
-    def _append_trail(self, pos: np.ndarray) -> None:
-        """Add this step's positions to the trails (the last ``trail_len`` positions)."""
-        if self.trail_count < self.trail.shape[1]:
-            self.trail[:, self.trail_count] = pos
+    def _append_trail(self, pos: np.ndarray, centroid: np.ndarray) -> None:
+        """Add this step's positions (N, 3) and centroid (3,) to the trails (the last
+        ``trail_len`` of each)."""
+        trail, n = self.trail, self.n
+        if self.trail_count < trail.shape[1]:
+            k = self.trail_count
             self.trail_count += 1
         else:
-            self.trail[:, :-1] = self.trail[:, 1:]
-            self.trail[:, -1] = pos
+            trail[:, :-1] = trail[:, 1:]
+            k = -1
+        trail[:n, k] = pos
+        trail[n, k] = centroid
 
     def finish(self, t_ns: int, status: str, error: str | None) -> dict[str, int]:
         """End the log: ``status`` "ok" closes it (complete), any other status writes ``error``
@@ -664,12 +755,13 @@ def _unpack_array(packed: tuple[str, tuple[int, ...], bytes] | None) -> np.ndarr
 def _pack(record: StepRecord) -> tuple[Any, ...]:
     """``record`` as plain tuples with each array as (dtype, shape, bytes): a pickle of it is
     about 8 times faster than one of the arrays (about 1 against 8 us per array)."""
-    b = record.beliefs
+    b, g = record.beliefs, record.guidance
     packed = record._replace(
         **{name: _pack_array(getattr(record, name)) for name in _ARRAY_FIELDS},
         beliefs=None if b is None else tuple(_pack_array(a) for a in b),
         avoidance=None if record.avoidance is None
         else tuple(_pack_array(a) for a in record.avoidance),
+        guidance=None if g is None else (g.mode, *(_pack_array(a) for a in g[1:])),
     )  # fmt: skip
     return tuple(packed)
 
@@ -677,12 +769,13 @@ def _pack(record: StepRecord) -> tuple[Any, ...]:
 def _unpack(packed: tuple[Any, ...]) -> StepRecord:
     """The StepRecord of :func:`_pack` (arrays read-only, on the received bytes)."""
     record = StepRecord(*packed)
-    b = record.beliefs
+    b, g = record.beliefs, record.guidance
     return record._replace(
         **{name: _unpack_array(getattr(record, name)) for name in _ARRAY_FIELDS},
         beliefs=None if b is None else BeliefsRecord(*(_unpack_array(a) for a in b)),
         avoidance=None if record.avoidance is None
         else AvoidanceRecord(*(_unpack_array(a) for a in record.avoidance)),
+        guidance=None if g is None else GuidanceRecord(g[0], *(_unpack_array(a) for a in g[1:])),
     )  # fmt: skip
 
 

@@ -208,6 +208,9 @@ class GuidanceSection(_Section):
     )
     ik_max_iterations: Annotated[int, Field(ge=1, le=10_000)] = 50
     ik_tolerance_m: Positive = Field(1e-6, description="IK stops when a step moves less")
+    landed_clearance_m: NonNegative = Field(
+        15.0, description="goals are kept this far from agents believed landed (0: off)"
+    )
 
     @model_validator(mode="after")
     def _weights(self) -> GuidanceSection:
@@ -237,7 +240,8 @@ class LowLevelSection(_Section):
 
 
 TopicGroup = Literal[
-    "truth", "commands", "sensors", "estimates", "avoidance", "graph", "scene", "metrics"
+    "truth", "commands", "sensors", "estimates", "avoidance", "guidance", "graph", "scene",
+    "metrics",
 ]
 
 
@@ -245,7 +249,8 @@ class RecordSection(_Section):
     enabled: bool = True
     path: str | None = Field(None, description="default logs/<name>-<seed>.mcap")
     groups: list[TopicGroup] = [
-        "truth", "commands", "sensors", "estimates", "avoidance", "graph", "scene", "metrics"
+        "truth", "commands", "sensors", "estimates", "avoidance", "guidance", "graph", "scene",
+        "metrics",
     ]  # fmt: skip
     decimation: Annotated[int, Field(ge=1)] = Field(1, description="record every k-th step")
     trail_s: NonNegative = Field(60.0, description="length of the trails in the 3D scene")

@@ -11,7 +11,11 @@ update to the next, so Foxglove replaces them in place:
 - ``chute_03``: the canopy (a flat cylinder coloured by phase) and its label;
 - ``chute_03/trail``: the path flown so far (LINE_STRIP);
 - ``target``: a flat red disc with a cross on the ground;
-- ``links``: the communication graph (LINE_LIST, one segment per link).
+- ``links``: the communication graph (LINE_LIST, one segment per link);
+- ``centroid/track``: the swarm's true centroid over the last ``[record] trail_s``
+  (LINE_STRIP, :func:`line_entity_bytes`) and ``centroid/desired``: a small 3-D cross at the
+  guidance's desired centroid (:func:`cross_entity_bytes`); the recorder passes both to
+  :func:`scene_update_bytes` as extra entities.
 
 Inputs are checked at the boundary: wrong shapes and NaN/inf are ``ValueError`` naming the
 argument, so a non-finite number never reaches a log as data.
@@ -79,6 +83,12 @@ __all__ = [
     "polygon_entity",
     "ellipse_entity",
     "line_entity",
+    "line_entity_bytes",
+    "cross_entity_bytes",
+    "CENTROID_TRACK_ID",
+    "DESIRED_CENTROID_ID",
+    "CENTROID_COLOR",
+    "DESIRED_CENTROID_COLOR",
     "frame_transforms",
     "frame_transforms_bytes",
     "location_fix",
@@ -113,8 +123,14 @@ PHASE_COLORS: tuple[RGBA, ...] = (
 )
 TARGET_COLOR: RGBA = (0.9, 0.1, 0.1, 1.0)
 LINK_COLOR: RGBA = (0.95, 0.95, 0.3, 0.6)
+CENTROID_COLOR: RGBA = (1.0, 1.0, 1.0, 0.9)
+DESIRED_CENTROID_COLOR: RGBA = (0.1, 0.9, 0.9, 1.0)
 _LABEL_COLOR: RGBA = (1.0, 1.0, 1.0, 1.0)
 _TRAIL_ALPHA = 0.7
+
+#: scene entities of the swarm centroid (drawn by cosim.recording)
+CENTROID_TRACK_ID = "centroid/track"
+DESIRED_CENTROID_ID = "centroid/desired"
 
 #: foxglove.Log levels accepted by :func:`log_message`
 LOG_LEVELS: tuple[str, ...] = ("DEBUG", "INFO", "WARNING", "ERROR", "FATAL")
@@ -403,6 +419,20 @@ def line_entity_bytes(entity_id: str, t_ns: int, points: ArrayLike, color: RGBA)
     """:func:`line_entity` serialised (a LINE_STRIP entity), for ``extra_entity_bytes``."""
     pts = _array(f"{entity_id}: points", points, (None, 3))
     return _line_entity_bytes(entity_id, t_ns, pts, color, _LINE_STRIP)
+
+
+def cross_entity_bytes(entity_id: str, t_ns: int, center: ArrayLike | None, half_size_m: float,
+                       color: RGBA) -> bytes:  # fmt: skip
+    """A 3-D cross (LINE_LIST: three segments of ``2 half_size_m`` along x, y and z through
+    ``center`` (3,), m), serialised, for ``extra_entity_bytes``; ``center`` None: the entity
+    without primitives (it replaces, so hides, the previous cross of the same id)."""
+    if center is None:
+        return _entity_bytes(_entity_head(t_ns), entity_id, b"")
+    x, y, z = _array(f"{entity_id}: center", center, (3,)).tolist()
+    h = _scalar(f"{entity_id}: half_size_m", half_size_m)
+    pts = np.array([[x - h, y, z], [x + h, y, z], [x, y - h, z], [x, y + h, z],
+                    [x, y, z - h], [x, y, z + h]])  # fmt: skip
+    return _line_entity_bytes(entity_id, t_ns, pts, color, _LINE_LIST)
 
 
 def ellipse_rings(centers: ArrayLike, covs: ArrayLike, kappa: float = 3.0,

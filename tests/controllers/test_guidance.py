@@ -568,3 +568,44 @@ def test_config_nearly_symmetric_weight_is_usable():
                                 state_weight=S))  # fmt: skip
     np.testing.assert_allclose(g.gain(0), dare_gain(1.0, np.array([[1.0, 0.5], [0.5, 1.0]]),
                                                     0.1 * I2), rtol=1e-6)  # fmt: skip
+
+
+# ---------------------------------------------------------------- landing spots already taken
+
+
+@settings(max_examples=50, deadline=None)
+@given(
+    gx=st.floats(-50, 50), gy=st.floats(-50, 50), sx=st.floats(-50, 50), sy=st.floats(-50, 50),
+    clearance=st.floats(1.0, 30.0),
+)
+def test_keep_clear_leaves_the_goal_outside_a_taken_spot(gx, gy, sx, sy, clearance) -> None:
+    from controllers.guidance import keep_clear
+
+    goal, spot = np.array([gx, gy]), np.array([sx, sy])
+    out = keep_clear(goal, np.array([60.0, 60.0]), spot[None], clearance)
+    if np.linalg.norm(goal - spot) >= clearance:
+        np.testing.assert_array_equal(out, goal)  # a free goal is not touched
+    else:
+        assert np.linalg.norm(out - spot) == pytest.approx(clearance, rel=1e-9)
+        if np.linalg.norm(goal - spot) > 1e-6:  # pushed radially, on the goal's side
+            u = (goal - spot) / np.linalg.norm(goal - spot)
+            np.testing.assert_allclose((out - spot) / clearance, u, atol=1e-9)
+
+
+def test_keep_clear_goal_on_the_spot_moves_toward_the_agent_side() -> None:
+    from controllers.guidance import keep_clear
+
+    out = keep_clear(np.zeros(2), np.array([0.0, 40.0]), np.zeros((1, 2)), 15.0)
+    np.testing.assert_allclose(out, [0.0, 15.0])
+
+
+def test_guidance_keeps_goals_off_landed_agents() -> None:
+    """Agent 1 believed landed at the target: agent 0's goal is not on top of it."""
+    cfg = GuidanceConfig(mode="ik", target_xy=(0.0, 0.0), landed_clearance_m=15.0)
+    mean = np.zeros((2, 2, 3))
+    mean[:, 0] = [30.0, 0.0, 200.0]
+    mean[:, 1] = [0.0, 0.0, 0.0]
+    out = Guidance(cfg).step(0.0, np.array([2, 3]), mean, np.ones((2, 2), bool))
+    assert np.linalg.norm(out.goals[0]) == pytest.approx(15.0, rel=1e-9)
+    # the nearest point off the landed canopy: on the agent's side, no need to fly over it
+    assert out.goals[0][0] > 0

@@ -1,0 +1,72 @@
+"""End-to-end guidance runs: one agent without noise lands on the target (issue [guidance]),
+the Table I runner (IK and same control from the same release points), guidance options."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from cosim.master import Master
+from cosim.scenario import load_scenario
+from cosim.table1 import REPORT, SCENARIO, check, format_table, run_table
+
+ROOT = Path(__file__).resolve().parents[2]
+
+
+def _run(*overrides: str) -> dict:
+    sc = load_scenario(SCENARIO, ["record.enabled=false", *overrides])
+    result = Master(sc, []).run()
+    assert result.status == "ok", result.error
+    return result.metrics
+
+
+@pytest.mark.parametrize("model", ["linear", "unicycle"])
+@pytest.mark.parametrize("mode", ["ik", "same"])
+def test_one_agent_without_noise_lands_within_1_m_of_the_target(model: str, mode: str) -> None:
+    m = _run("swarm.count=1", f"plant.model={model}", f"guidance.mode={mode}")
+    assert m["landed"] == 1
+    assert m["centroid_error_m"] < 1.0
+    # far better than the original's IK, which stopped about 3 m short (Table I row 1)
+    assert m["centroid_error_m"] < 0.05
+
+
+@pytest.mark.parametrize("horizon", ["to-ground", "infinite"])
+@pytest.mark.parametrize("schedule", ["distance", "time"])
+def test_one_unicycle_lands_with_every_horizon_and_schedule(horizon: str, schedule: str) -> None:
+    m = _run("swarm.count=1", "plant.model=unicycle", f"guidance.horizon={horizon}",
+             f"guidance.postural_schedule={schedule}", "guidance.postural_target=target")
+    assert m["centroid_error_m"] < 0.05
+
+
+def test_ik_and_same_control_start_from_the_same_release_points() -> None:
+    releases = []
+    for mode in ("ik", "same"):
+        sc = load_scenario(SCENARIO, ["swarm.count=7", f"guidance.mode={mode}", "run.seed=3"])
+        releases.append(Master(sc, []).release.copy())
+    np.testing.assert_array_equal(releases[0], releases[1])
+
+
+def test_table_runner_prints_ours_next_to_the_report_and_checks_the_targets() -> None:
+    rows = run_table([1], [1, 3], ["linear"], jobs=1)
+    assert {(r["count"], r["mode"]) for r in rows} == {(1, "ik"), (1, "no_ik"), (3, "ik"),
+                                                       (3, "no_ik")}  # fmt: skip
+    assert all(r["collisions"] == 0 and r["landed"] == r["count"] for r in rows)
+    text = format_table(rows)
+    for value in REPORT["linear"][3]:
+        assert f"{value:.2f})" in text
+    failed = check(rows)
+    # one agent: IK and same control both land on the target, far below the report's 2.99 / 0.01
+    assert not [f for f in failed if "N=1 " in f]
+    ik3 = next(r for r in rows if r["count"] == 3 and r["mode"] == "ik")
+    no3 = next(r for r in rows if r["count"] == 3 and r["mode"] == "no_ik")
+    bad = [f for f in failed if "N=3:" in f]  # the RMS comparison
+    assert bool(bad) == (not ik3["rms_to_target_m"] < no3["rms_to_target_m"])
+
+
+def test_paper_scenarios_default_to_the_report_chain() -> None:
+    for name in ("paper_unicycle_13", "paper_linear_9", "paper_unicycle_9"):
+        sc = load_scenario(ROOT / "scenarios" / f"{name}.toml")
+        assert sc.guidance.mode == "ik" and sc.guidance.horizon == "to-ground"
+        assert sc.avoidance.enabled and sc.localization.enabled
