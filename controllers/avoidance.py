@@ -12,13 +12,39 @@ For every agent i with the canopy open:
    and the cell is rebuilt without the uncertainty margins (the largest cell available);
 3. the goal is clipped to ``goal_clip_m`` from the agent (the original's 1000 m);
 4. the weighted centroid C of the cell with a Gaussian of σ ``pdf_sigma_m`` on the goal, eq. (8)
-   (:func:`controllers.lowlevel.weighted_centroid`);
+   (:func:`controllers.lowlevel.weighted_centroid`), or one of its alternatives (``centroid``,
+   below);
 5. the horizontal command: the linear law (7) toward C with the speed bounded by its norm, or
    the unicycle law (10) toward C pulled back until its truncated ice-cream cone fits the cell;
 6. the vertical command (9) from z_min, and the landing brake below ``brake_altitude_m``.
 
 A collapsed cell with nobody close holds the agent still horizontally (the cell is the point
 p_i). Agents not yet open, or landed, get zero commands.
+
+The point C (``AvoidanceConfig.centroid``)
+------------------------------------------
+* ``"weighted"`` (default, the report's eq. 8 with Σ = 1e3 I): with σ = 31.6 m wider than the
+  cell (R_s = 25 m), C stays close to the plain centroid of the cell, shifted toward the goal by
+  only about (R²/4)/σ² ≈ 16 % of the goal's distance (code notes §2.9). It is Lloyd's coverage law
+  more than goal seeking: a cell cut short on the goal's side is a repulsion. A neighbour within
+  2(s_i + δ̃_i) ≈ 36 m gets its generator shifted by eqs 15–16 and the cell becomes roughly the
+  half-disc away from it, whose centroid lies ~8–10 m further away: an agent whose goal is
+  beside a landed agent is pushed out to ~36 m from it (where the shift switches off) and
+  hovers there (a limit cycle of the shift's switch) instead of reaching its goal, even a goal
+  inside its cell.
+* ``"goal"``: C is the goal when the cell covers it, eq. (8) otherwise (discontinuous at the
+  cell's boundary).
+* ``"closest"``: C is the point of the cell nearest to the goal (the σ → 0 limit of eq. 8,
+  :func:`controllers.lowlevel.closest_point`): the goal when inside, its projection on the cell
+  otherwise. Continuous; every point of the cell is safe to head for (the cell has the margins
+  of eqs 13–17), and the linear law (7) with k_p dt ≤ 1 never overshoots it.
+
+Not the default: measured on Table I (N = 3, 5; 4 seeds) both alternatives cut the no-IK
+centroid error to 0–2 m but cause collisions (N = 5, seed 2). Landed agents then pack ~10 m
+apart around the target, and a late agent descending straight onto them, which learns of them
+only R_cv = 50 m above (~10 s before touch-down), finds its (emergency) cell collapsed inside
+the ring and cannot leave it. The report's wide density spreads the landed agents to ~36 m and
+leaves room. ``pdf_sigma_m`` ≈ 10 m (eq. 8 unchanged) is a middle ground.
 """
 
 from __future__ import annotations
@@ -27,9 +53,15 @@ import math
 from dataclasses import dataclass, field, replace
 
 import numpy as np
-from shapely.geometry import Polygon
+from shapely.geometry import Point, Polygon
 
-from .lowlevel import linear_velocity, unicycle_command, vertical_brake, weighted_centroid
+from .lowlevel import (
+    closest_point,
+    linear_velocity,
+    unicycle_command,
+    vertical_brake,
+    weighted_centroid,
+)
 from .voronoi import Cell, CellConfig, agent_cell, cells
 
 __all__ = ["AvoidanceConfig", "AvoidanceOutput", "Avoidance", "exact_beliefs"]
@@ -52,10 +84,13 @@ class AvoidanceConfig:
     brake_altitude_m: float = 100.0
     emergency: bool = True
     goal_clip_m: float = 1000.0
+    centroid: str = "weighted"  # "weighted" (eq. 8) | "goal" | "closest" (module docstring)
 
     def __post_init__(self) -> None:
         if self.kind not in ("linear", "unicycle"):
             raise ValueError(f"kind must be linear or unicycle, not {self.kind!r}")
+        if self.centroid not in ("weighted", "goal", "closest"):
+            raise ValueError(f"centroid must be weighted, goal or closest, not {self.centroid!r}")
         if self.k_p * self.dt > 1 + 1e-12:
             raise ValueError(f"k_p = {self.k_p} must be <= 1/dt = {1 / self.dt} (report eq. 22)")
         for name in ("dt", "pdf_sigma_m", "k_p", "k_v", "v_max", "omega_max", "goal_clip_m"):
@@ -133,7 +168,12 @@ class Avoidance:
             used[i] = goal
             if cell.collapsed:
                 continue  # hold still horizontally: the cell is the point p_i
-            c = weighted_centroid(cell.polygon, goal, cfg.pdf_sigma_m)
+            if cfg.centroid == "closest":
+                c = closest_point(cell.polygon, goal)
+            elif cfg.centroid == "goal" and cell.polygon.covers(Point(goal)):
+                c = goal.copy()
+            else:
+                c = weighted_centroid(cell.polygon, goal, cfg.pdf_sigma_m)
             centroids[i] = c
             if cfg.kind == "linear":
                 commands[i, :2] = linear_velocity(p, c, cfg.k_p, cfg.v_max, cfg.dt)

@@ -1,6 +1,7 @@
 """Baseline guidance ``"direct"`` without avoidance: every agent steers straight toward the
-target (or the goal a guidance mode gives it) from the position it is given (its estimate, or the truth when localization is off). It
-made the loop fly before the report's chain existed and stays for comparisons
+target (or the goal a guidance mode gives it) from the position it is given (its estimate, or
+the truth when localization is off). It made the loop fly before the report's chain existed
+and stays for comparisons
 (``[avoidance] enabled = false``); with avoidance on, the target is the goal of the cells.
 
 Linear kind, report eq. (7) with the target as goal, speed bounded by its norm:

@@ -86,7 +86,7 @@ def _matrix(value: float | np.ndarray, name: str) -> np.ndarray:
 
 
 def dlqr_gain(dt: float, S: np.ndarray, R: np.ndarray) -> np.ndarray:
-    """The infinite-horizon gain K (u = -K x) of x+ = x + dt u with the cost (5) (python-control)."""
+    """The infinite-horizon gain K (u = -K x) of x+ = x + dt u, cost (5); python-control."""
     import control
 
     K, _, _ = control.dlqr(np.eye(2), dt * np.eye(2), S, R)
@@ -240,14 +240,22 @@ class GuidanceConfig:
         if self.horizon not in ("to-ground", "infinite"):
             raise ValueError(f"horizon must be to-ground or infinite, not {self.horizon!r}")
         if self.postural_target not in ("centroid", "target"):
-            raise ValueError(f"postural_target must be centroid or target, not {self.postural_target!r}")
+            raise ValueError(
+                f"postural_target must be centroid or target, not {self.postural_target!r}"
+            )
         if self.postural_schedule not in ("distance", "time"):
-            raise ValueError(f"postural_schedule must be distance or time, not {self.postural_schedule!r}")
+            raise ValueError(
+                f"postural_schedule must be distance or time, not {self.postural_schedule!r}"
+            )
         for name in ("dt", "sink_open_mps", "postural_distance_m", "damping", "ik_tolerance_m"):
             if not getattr(self, name) > 0:
                 raise ValueError(f"{name} must be > 0")
-        for name in ("postural_weight", "postural_rate_per_s", "landed_altitude_m",
-                     "landed_clearance_m"):
+        for name in (
+            "postural_weight",
+            "postural_rate_per_s",
+            "landed_altitude_m",
+            "landed_clearance_m",
+        ):
             if not getattr(self, name) >= 0:  # also NaN
                 raise ValueError(f"{name} must be >= 0")
         target = np.asarray(self.target_xy, float)
@@ -358,7 +366,9 @@ class Guidance:
         weight, ik_err = np.zeros(n), np.zeros(n)
         iterations = np.zeros(n, int)
         guided = np.asarray(phase) == 2
-        sink = np.broadcast_to(cfg.sink_open_mps if sink_mps is None else np.asarray(sink_mps, float), (n,))
+        sink = np.broadcast_to(
+            cfg.sink_open_mps if sink_mps is None else np.asarray(sink_mps, float), (n,)
+        )
         for i in np.flatnonzero(guided):
             self._opened_s.setdefault(int(i), t_s)
             seen = np.flatnonzero(known[i] | self._landed[i])
@@ -382,9 +392,10 @@ class Guidance:
                 movable = ~landed | (seen == i)
                 x0, fixed = xy[movable], xy[~movable]
                 post = target if cfg.postural_target == "target" else c_d
-                w = postural_weight(cfg.postural_schedule, cfg.postural_weight,
-                                    float(np.linalg.norm(c - target)), cfg.postural_distance_m,
-                                    t_s - self._opened_s[int(i)], cfg.postural_rate_per_s)  # fmt: skip
+                w = postural_weight(
+                    cfg.postural_schedule, cfg.postural_weight, float(np.linalg.norm(c - target)),
+                    cfg.postural_distance_m, t_s - self._opened_s[int(i)], cfg.postural_rate_per_s,
+                )  # fmt: skip
                 res = ik_solve(x0, fixed, c_d, np.broadcast_to(post, x0.shape), w, cfg.damping,
                                cfg.ik_tolerance_m, cfg.ik_max_iterations)  # fmt: skip
                 me = int(np.flatnonzero(seen[movable] == i)[0])

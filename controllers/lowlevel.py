@@ -150,6 +150,7 @@ from shapely.geometry.base import BaseGeometry
 
 __all__ = [
     "UnicycleCommand",
+    "closest_point",
     "ice_cream_cone",
     "linear_velocity",
     "simulate_unicycle",
@@ -583,6 +584,28 @@ def weighted_centroid(
         if centroid is not None:
             return centroid
     return _quadrature(cell, goal, sigma, rtol, size, origin)
+
+
+def closest_point(cell: BaseGeometry, goal_xy) -> np.ndarray:
+    """The point of the cell nearest to the goal: the goal itself when the cell covers it (its
+    boundary included), otherwise its projection on the cell's boundary, m.
+
+    It is the limit of eq. (8) as σ → 0 (for a convex cell the Gaussian's mass concentrates at
+    the nearest point), offered by the avoidance as an alternative to the report's σ = 31.6 m
+    (``AvoidanceConfig.centroid = "closest"``): with a density wider than the cell, C is close to
+    the plain centroid of the cell, so a goal inside the cell is approached only a fraction of
+    the way per step and a cell cut short on the goal's side (a neighbour's bisector, shifted by
+    eqs 15–16) pushes the agent away from the goal (Lloyd's coverage law).
+    """
+    if not isinstance(cell, BaseGeometry):
+        raise TypeError(f"cell must be a shapely geometry, not {type(cell).__name__}")
+    if cell.is_empty:
+        raise ValueError("cell is empty")
+    goal = _as_xy("goal_xy", goal_xy)
+    target = Point(goal)
+    if cell.covers(target):
+        return goal.copy()
+    return np.asarray(shapely.shortest_line(cell, target).coords[0], dtype=float)
 
 
 # ---------------------------------------------------------------------------------------------

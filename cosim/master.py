@@ -297,11 +297,12 @@ class Master:
             kind=kind, cell=cell, dt=s.run.step_s, pdf_sigma_m=low.pdf_sigma_m, k_p=low.k_p,
             k_v=low.k_v, v_max=low.v_max_mps, omega_max=low.omega_max_radps,
             sink_open_mps=sink_open, sink_min_mps=low.sink_min_mps,
-            brake_altitude_m=low.brake_altitude_m, emergency=a.emergency,
+            brake_altitude_m=low.brake_altitude_m, emergency=a.emergency, centroid=low.centroid,
         ))  # fmt: skip
 
     def _commands(self, onboard: Any, guidance: Any, avoidance: Any, localization: Any,
-                  beliefs: Any, previous: np.ndarray | None) -> tuple[np.ndarray, Any, Any]:  # fmt: skip
+                  beliefs: Any, previous: np.ndarray | None
+                  ) -> tuple[np.ndarray, Any, Any]:  # fmt: skip
         """The commands for the next step, the avoidance outputs and the guidance outputs.
 
         previous : (N, 3) the commands being applied (their brake gives the current sink rate).
@@ -415,8 +416,9 @@ class Master:
                                                 frame.rel_offset, links)  # fmt: skip
                     self._accumulate_errors(beliefs)
                 # 4-6. avoidance, guidance, low level
-                commands, avoid, guided = self._commands(onboard, guidance, avoidance,
-                                                         localization, beliefs, commands)  # fmt: skip
+                commands, avoid, guided = self._commands(
+                    onboard, guidance, avoidance, localization, beliefs, commands
+                )
                 encounters = self.safety.observe(self.t_ns, previous, self.truth[:, :3])
                 events = self._event_log(self.t_ns, phase_before)
                 if avoid is not None:

@@ -18,7 +18,7 @@ import math
 import tomllib
 from collections.abc import Iterable, Sequence
 from pathlib import Path
-from typing import Annotated, Any, Literal, Union
+from typing import Annotated, Any, Literal
 
 from pydantic import BaseModel, ConfigDict, Field, ValidationError, model_validator
 
@@ -55,10 +55,11 @@ NonNegative = Annotated[float, Field(ge=0)]
 Probability = Annotated[float, Field(ge=0, le=1)]
 Vec2 = Annotated[list[float], Field(min_length=2, max_length=2)]
 #: an LQR weight: a positive number (times I2) or a symmetric 2x2 matrix
-PositiveOrMatrix = Union[
-    Positive, Annotated[list[Annotated[list[float], Field(min_length=2, max_length=2)]],
-                        Field(min_length=2, max_length=2)]
+Matrix2 = Annotated[
+    list[Annotated[list[float], Field(min_length=2, max_length=2)]],
+    Field(min_length=2, max_length=2),
 ]
+PositiveOrMatrix = Positive | Matrix2
 Vec3 = Annotated[list[float], Field(min_length=3, max_length=3)]
 
 
@@ -192,7 +193,8 @@ class GuidanceSection(_Section):
     state_weight: PositiveOrMatrix = Field(50.0, description="LQR S: a number (times I2) or 2x2")
     input_weight: PositiveOrMatrix = Field(0.1, description="LQR R: a number (times I2) or 2x2")
     postural_target: Literal["centroid", "target"] = Field(
-        "centroid", description="IK postural task: each agent toward the desired centroid or the target"
+        "centroid",
+        description="IK postural task: each agent toward the desired centroid or the target",
     )
     postural_schedule: Literal["distance", "time"] = Field(
         "distance",
@@ -203,8 +205,9 @@ class GuidanceSection(_Section):
     postural_distance_m: Positive = Field(100.0, description="L of the distance schedule")
     postural_rate_per_s: NonNegative = Field(0.05, description="rate of the time schedule")
     damping: Positive = Field(
-        1e-3, description="IK damping β; in the formation's shape an agent moves the fraction "
-        "w²/(w² + β²) toward its postural target per step"
+        1e-3,
+        description="IK damping β; in the formation's shape an agent moves the fraction "
+        "w²/(w² + β²) toward its postural target per step",
     )
     ik_max_iterations: Annotated[int, Field(ge=1, le=10_000)] = 50
     ik_tolerance_m: Positive = Field(1e-6, description="IK stops when a step moves less")
@@ -235,12 +238,25 @@ class LowLevelSection(_Section):
     pdf_sigma_m: Positive = Field(
         math.sqrt(1e3), description="σ of the Gaussian on the goal for the weighted centroid"
     )
+    centroid: Literal["weighted", "goal", "closest"] = Field(
+        "weighted",
+        description="the point steered to: the weighted centroid of the cell (report eq. 8); "
+        "goal: the goal itself when the cell contains it; closest: the cell's point closest to "
+        "the goal (experimental: both collide in dense landings)",
+    )
     sink_open_mps: Positive = Field(4.871, description="open-canopy sink rate (for eq. 9)")
     sink_min_mps: Positive = Field(1.218, description="minimum sink rate, full brake")
 
 
 TopicGroup = Literal[
-    "truth", "commands", "sensors", "estimates", "avoidance", "guidance", "graph", "scene",
+    "truth",
+    "commands",
+    "sensors",
+    "estimates",
+    "avoidance",
+    "guidance",
+    "graph",
+    "scene",
     "metrics",
 ]
 

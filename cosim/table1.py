@@ -81,7 +81,8 @@ def run_table(seeds: list[int], counts: list[int], models: list[str], jobs: int 
     def task(case: tuple[str, int, str, int]) -> list[str]:
         m, n, mode, s = case
         return [*(overrides or []), f"plant.model={m}", f"swarm.count={n}",
-                f"guidance.mode={MODES[mode]}", f"run.seed={s}", "record.enabled=false"]  # fmt: skip
+                f"guidance.mode={MODES[mode]}", f"run.seed={s}",
+                "record.enabled=false"]  # fmt: skip
 
     started = time.perf_counter()
     if jobs <= 1:
@@ -174,8 +175,14 @@ def main(argv: list[str] | None = None) -> int:
                     choices=["linear", "unicycle"])  # fmt: skip
     ap.add_argument("--jobs", type=int, default=os.cpu_count() or 1, help="worker processes")
     ap.add_argument("--scenario", default=str(SCENARIO), help="base scenario")
-    ap.add_argument("--set", dest="overrides", action="append", default=[], metavar="KEY=VALUE",
-                    help="override a key of the base scenario (repeatable)")
+    ap.add_argument(
+        "--set",
+        dest="overrides",
+        action="append",
+        default=[],
+        metavar="KEY=VALUE",
+        help="override a key of the base scenario (repeatable)",
+    )
     ap.add_argument("--json", type=Path, help="write every run's metrics here")
     args = ap.parse_args(argv)
 

@@ -7,6 +7,7 @@ import math
 
 import numpy as np
 import pytest
+from shapely.geometry import Point
 
 from controllers.avoidance import Avoidance, AvoidanceConfig, exact_beliefs
 from controllers.voronoi import CellConfig
@@ -70,3 +71,47 @@ def test_emergency_moves_away_from_the_agents_close_by():
         abs_tol=1e-9,
     )
     assert np.all(out.commands[0, :2] @ expected > 0)
+
+
+def _beside_a_landed_agent(centroid: str):
+    """Agent 1, 20 m up and 15 m from agent 0 landed at the origin, its goal 2 m further out:
+    inside its cell (the generator shifted by eqs 15-16 puts the bisector at x = 12.5 m)."""
+    cfg = AvoidanceConfig(kind="linear", cell=CellConfig(), brake_altitude_m=0.0,
+                          centroid=centroid)  # fmt: skip
+    pos = np.array([[0.0, 0.0, 0.0], [15.0, 0.0, 20.0]])
+    goals = np.array([[0.0, 0.0], [17.0, 0.0]])
+    out = Avoidance(cfg).step(goals, np.zeros(2), np.array([3, 2]), *exact_beliefs(pos))
+    assert out.cells[1].neighbours == [0] and not out.emergency[1]
+    assert out.cells[1].polygon.covers(Point(17.0, 0.0))
+    return out
+
+
+def test_report_centroid_pushes_away_from_a_goal_inside_the_cell():
+    """Eq. (8) with σ = 31.6 m: C is near the plain centroid of the (half-disc) cell, ~9 m out,
+    not the goal 2 m out (the Lloyd-like behaviour documented in controllers.avoidance)."""
+    out = _beside_a_landed_agent("weighted")
+    assert out.centroids[1, 0] > 15.0 + 5.0
+    assert out.commands[1, 0] > 5.0
+
+
+@pytest.mark.parametrize("centroid", ["closest", "goal"])
+def test_goal_inside_the_cell_is_reached_in_one_step(centroid):
+    out = _beside_a_landed_agent(centroid)
+    assert np.allclose(out.centroids[1], [17.0, 0.0])
+    assert np.allclose(out.commands[1, :2], [2.0, 0.0])
+
+
+def test_closest_centroid_outside_the_cell_is_its_nearest_point():
+    cfg = AvoidanceConfig(kind="linear", cell=CellConfig(), brake_altitude_m=0.0,
+                          centroid="closest")  # fmt: skip
+    pos = np.array([[0.0, 0.0, 0.0], [15.0, 0.0, 20.0]])
+    goals = np.array([[0.0, 0.0], [0.0, 0.0]])  # beyond the bisector, on the landed agent
+    out = Avoidance(cfg).step(goals, np.zeros(2), np.array([3, 2]), *exact_beliefs(pos))
+    assert np.allclose(out.centroids[1], [12.5, 0.0], atol=0.01)  # the shifted bisector
+    assert out.cells[1].polygon.buffer(1e-9).covers(Point(out.centroids[1]))
+
+
+def test_centroid_option_is_validated():
+    with pytest.raises(ValueError, match="centroid"):
+        AvoidanceConfig(kind="linear", cell=CellConfig(), centroid="nearest")
+    assert AvoidanceConfig(kind="linear", cell=CellConfig()).centroid == "weighted"

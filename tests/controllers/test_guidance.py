@@ -13,7 +13,6 @@ import math
 import numpy as np
 import pytest
 import scipy.linalg
-from control.exception import ControlArgument
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
@@ -575,7 +574,10 @@ def test_config_nearly_symmetric_weight_is_usable():
 
 @settings(max_examples=50, deadline=None)
 @given(
-    gx=st.floats(-50, 50), gy=st.floats(-50, 50), sx=st.floats(-50, 50), sy=st.floats(-50, 50),
+    gx=st.floats(-50, 50),
+    gy=st.floats(-50, 50),
+    sx=st.floats(-50, 50),
+    sy=st.floats(-50, 50),
     clearance=st.floats(1.0, 30.0),
 )
 def test_keep_clear_leaves_the_goal_outside_a_taken_spot(gx, gy, sx, sy, clearance) -> None:

@@ -25,6 +25,7 @@ from controllers.lowlevel import (
     _closed_form,
     _pull_back,
     _quadrature,
+    closest_point,
     ice_cream_cone,
     linear_velocity,
     simulate_unicycle,
@@ -367,6 +368,34 @@ def test_centroid_rejects_bad_input():
         weighted_centroid(Polygon(), [0.0, 0.0], SIGMA)
     with pytest.raises(ValueError):
         weighted_centroid(DISC, [0.0, np.nan], SIGMA)
+
+
+def test_closest_point_is_the_goal_inside_and_the_projection_outside():
+    cell = box(0.0, 0.0, 20.0, 10.0)
+    assert np.array_equal(closest_point(cell, [3.0, 4.0]), [3.0, 4.0])
+    assert np.array_equal(closest_point(cell, [20.0, 4.0]), [20.0, 4.0])  # on the boundary
+    assert np.allclose(closest_point(cell, [30.0, 4.0]), [20.0, 4.0])
+    assert np.allclose(closest_point(cell, [-3.0, -4.0]), [0.0, 0.0])
+    disc = Point(0.0, 0.0).buffer(25.0, 64)
+    q = closest_point(disc, [100.0, 0.0])
+    assert disc.buffer(1e-9).covers(Point(q)) and np.isclose(q[0], 25.0) and abs(q[1]) < 1e-9
+    with pytest.raises(ValueError):
+        closest_point(Polygon(), [0.0, 0.0])
+    with pytest.raises(ValueError):
+        closest_point(cell, [0.0, np.nan])
+
+
+@settings(max_examples=30, deadline=None)
+@given(cell_x=convex_cells(), dist=st.floats(0.5, 60.0), ang=st.floats(0.0, 2 * math.pi))
+def test_closest_point_is_the_narrow_pdf_limit_of_the_centroid(cell_x, dist, ang):
+    """Eq. (8) with σ → 0 tends to the point of the cell nearest to the goal."""
+    x, cell = cell_x
+    goal = x + dist * np.array([math.cos(ang), math.sin(ang)])
+    q = closest_point(cell, goal)
+    assert cell.buffer(1e-9).covers(Point(q))
+    assert math.isclose(float(np.hypot(*(q - goal))), cell.distance(Point(goal)), abs_tol=1e-9)
+    narrow = weighted_centroid(cell, goal, 1e-3)
+    assert np.hypot(*(narrow - q)) < 0.05
 
 
 # ---------------------------------------------------------------------------------------------

@@ -35,8 +35,13 @@ def test_one_agent_without_noise_lands_within_1_m_of_the_target(model: str, mode
 @pytest.mark.parametrize("horizon", ["to-ground", "infinite"])
 @pytest.mark.parametrize("schedule", ["distance", "time"])
 def test_one_unicycle_lands_with_every_horizon_and_schedule(horizon: str, schedule: str) -> None:
-    m = _run("swarm.count=1", "plant.model=unicycle", f"guidance.horizon={horizon}",
-             f"guidance.postural_schedule={schedule}", "guidance.postural_target=target")
+    m = _run(
+        "swarm.count=1",
+        "plant.model=unicycle",
+        f"guidance.horizon={horizon}",
+        f"guidance.postural_schedule={schedule}",
+        "guidance.postural_target=target",
+    )
     assert m["centroid_error_m"] < 0.05
 
 
