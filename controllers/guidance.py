@@ -5,7 +5,9 @@ agent's beliefs to its goal, the point the avoidance and low-level control
 Every agent i with the canopy open, on its own beliefs:
 
 1. its estimate of the swarm centroid, c_i = the arithmetic mean of the horizontal positions of
-   the agents it knows (itself included);
+   the agents it knows (itself included) and of those it saw land (a landed agent is kept where
+   it was last seen once it is out of range: it no longer moves, and forgetting it would move
+   the estimate);
 2. the LQR on the fictitious centroid, eq. (4): x_{k+1} = x_k + dt u_k, x = c - target, with
    the cost (5) J = sum_k x_k' S x_k + u_k' R u_k; u_c = -K x with either
    - ``horizon = "infinite"``: the steady-state gain (python-control ``dlqr``, as the original), or
@@ -34,7 +36,9 @@ Every agent i with the canopy open, on its own beliefs:
 4. the postural weight grows as the centroid nears the target, exponentially, as the report says:
    w = w_max exp(-|c_i - target| / L) (``postural_schedule = "distance"``); the original's
    logistic in the time since opening, w = 2 w_max (1 / (1 + exp(-r t)) - 0.5), is
-   ``postural_schedule = "time"``.
+   ``postural_schedule = "time"``;
+5. the goal is pushed out of the discs of radius ``landed_clearance_m`` round the agents
+   believed landed (:func:`keep_clear`): a goal on a landed canopy cannot be reached.
 
 Differences from the original MATLAB code (reference notes §2.8, bugs 9 and 10), on purpose:
 
@@ -47,6 +51,9 @@ Differences from the original MATLAB code (reference notes §2.8, bugs 9 and 10)
   both places, so the formation would collapse onto the postural targets in one iteration
   whatever w), and the damping is a proper term of E, so the IK has a unique minimizer; the
   postural weight schedule depends on the centroid's distance by default (time as an option);
+- the centroid is the arithmetic mean (what the mission and Table I measure), not the
+  precision-weighted mean of the localization's ``centroid`` output (still logged), which leans
+  toward the agent itself;
 - the centroid the IK moves and the centroid the LQR steers are the same (the original's IK used
   the unweighted mean of the seen agents while its LQR used the precision-weighted ĉ_i), and
   agents believed landed stay fixed in it (their columns are not in J).
