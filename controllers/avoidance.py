@@ -9,7 +9,11 @@ For every agent i with the canopy open:
    sliver, as in the original code's trigger), the goal becomes a point away from them along
    the sum of the vectors from them to i, taken relative to i's own position (the original
    built the point in absolute coordinates, mixing "away from j" with "toward the origin"),
-   and the cell is rebuilt without the uncertainty margins (the largest cell available);
+   and the cell is rebuilt without the uncertainty margins (the largest cell available); right
+   above (or below) them, where that sum is rounding noise that flips from step to step (a
+   unicycle would turn back and forth on the spot and sink onto them), the agent escapes along
+   its heading (unicycle) or toward its goal (linear), the agents under it taken as lying just
+   behind;
 3. the goal is clipped to ``goal_clip_m`` from the agent (the original's 1000 m);
 4. the weighted centroid C of the cell with a Gaussian of σ ``pdf_sigma_m`` on the goal, eq. (8)
    (:func:`controllers.lowlevel.weighted_centroid`), or one of its alternatives (``centroid``,
@@ -122,6 +126,15 @@ def exact_beliefs(truth_pos: np.ndarray, sigma_m: float = 1e-3
     return mean, cov, np.ones((n, n), bool)
 
 
+def _escape_direction(kind: str, heading: float, to_goal: np.ndarray) -> np.ndarray:
+    """Unit vector: the heading of a unicycle (it can go at once), else toward the goal (+x when
+    the goal is here too)."""
+    if kind == "unicycle":
+        return np.array([math.cos(heading), math.sin(heading)])
+    norm = float(np.linalg.norm(to_goal))
+    return to_goal / norm if norm > 1e-9 else np.array([1.0, 0.0])
+
+
 @dataclass
 class Avoidance:
     """The avoidance and low-level block of N agents; :meth:`step` is pure given its inputs."""
@@ -153,14 +166,27 @@ class Avoidance:
             p = own[i, :2]
             goal = used[i]
             if cell.near and cfg.emergency:
+                beliefs_i = mean[i]
                 away = np.sum(p - mean[i, cell.near, :2], axis=0)
                 norm = float(np.linalg.norm(away))
-                if norm > 0:
-                    goal = p + cfg.goal_clip_m * away / norm
-                    emergency[i] = True
-                    exact = np.zeros_like(cov[i])
-                    cell = agent_cell(i, mean[i], exact, known[i], replace(cfg.cell, kappa=0.0))
-                    all_cells[i] = cell
+                if norm < 0.5 * cfg.cell.body_radius_m:
+                    # right above (or below) them: "away" is rounding noise and would flip from
+                    # step to step; escape along the heading (unicycle) or toward the goal, and
+                    # take the agents under it as lying just behind that direction
+                    away = _escape_direction(cfg.kind, float(heading[i]), goal - p)
+                    norm = 1.0
+                    beliefs_i = mean[i].copy()
+                    under = [
+                        j
+                        for j in cell.near
+                        if np.linalg.norm(p - mean[i, j, :2]) < 0.5 * cfg.cell.body_radius_m
+                    ]
+                    beliefs_i[under, :2] = p - 0.5 * cfg.cell.body_radius_m * away
+                goal = p + cfg.goal_clip_m * away / norm
+                emergency[i] = True
+                exact = np.zeros_like(cov[i])
+                cell = agent_cell(i, beliefs_i, exact, known[i], replace(cfg.cell, kappa=0.0))
+                all_cells[i] = cell
             d = goal - p
             dist = float(np.linalg.norm(d))
             if dist > cfg.goal_clip_m:

@@ -88,6 +88,13 @@ Ambiguities of the report, and differences from the original code
   (recomputed without uncertainties) is left to guidance.
 * The original's z_min candidates needed ``d̃ ≤ R_c + κ(σ_j + σ_i)``; here they are the agents of
   Ñ_i below i. sign(0) = 0 where the original divided by zero (NaN).
+* Landed agents (``CellConfig.landed_obstacles``, off by default here, on in scenarios:
+  ``[avoidance] landed_obstacles``): an agent believed on the ground (``z_j ≤
+  landed_altitude_m + κ σ_z(P_j)``) no longer moves, so it is an obstacle, not a peer: its
+  half-plane is tangent to its inflated body, ``(q − p̃_j)·u ≥ δ̃_i + δ``, with no one-step shift
+  (that shift, for a neighbour that may move toward i, kept an arriving agent about
+  2 (s_i + δ̃_i) ≈ 36 m from a landed one, beyond where the guidance wanted it). Safe by the same
+  argument: the landed body lies within κσ_j of its belief and i's next position is in the cell.
 * A collapsed cell is ``None`` (the original kept a 62-gon of radius ε). The disc is a regular
   ``circle_points``-gon (the original: 62 vertices). Half-plane clipping replaces
   ``voronoiPolyhedrons`` in a bounding box plus convex hull; the one-neighbour case needs no
@@ -122,10 +129,17 @@ class CellConfig:
     vertical_reach_m: float = 4.87  # s_z = open sink rate · dt (default for every agent)
     epsilon: float = 1e-2  # ε, guard of the projections and floor of R̃_s
     circle_points: int = 64  # vertices of the sensing-disc polygon
+    #: landed agents (believed at or below landed_altitude_m + κ σ_z) are obstacles, not peers
+    landed_obstacles: bool = False
+    landed_altitude_m: float = 0.5
 
     def __post_init__(self) -> None:
         for f in fields(self):
             value = getattr(self, f.name)
+            if f.name == "landed_obstacles":
+                if not isinstance(value, bool | np.bool_):
+                    raise TypeError(f"landed_obstacles must be a bool, not {type(value).__name__}")
+                continue
             if f.name == "circle_points":
                 if isinstance(value, bool) or not isinstance(value, int | np.integer):
                     raise TypeError(f"circle_points must be an int, not {type(value).__name__}")
@@ -136,7 +150,14 @@ class CellConfig:
                 raise TypeError(f"{f.name} must be a number, not {type(value).__name__}")
             if not math.isfinite(value):
                 raise ValueError(f"{f.name} must be finite, not {value}")
-        for name in ("body_radius_m", "body_height_m", "kappa", "reach_m", "vertical_reach_m"):
+        for name in (
+            "body_radius_m",
+            "body_height_m",
+            "kappa",
+            "reach_m",
+            "vertical_reach_m",
+            "landed_altitude_m",
+        ):
             if getattr(self, name) < 0:
                 raise ValueError(f"{name} must be >= 0, not {getattr(self, name)}")
         for name in ("comm_range_m", "vertical_range_m", "epsilon"):
@@ -272,12 +293,19 @@ def _cell_from_candidates(
         )
     z_min = min(z_i, max(0.0, floor))
 
-    # (3, 19) the disc clipped by the half-planes n·(q − p_i) ≤ ‖p_i − p̂_j‖ / 2, n = −u
+    # (3, 19) the disc clipped by the half-planes n·(q − p_i) ≤ ‖p_i − p̂_j‖ / 2, n = −u; a
+    # landed agent is an obstacle, not a peer: the half-plane is tangent to its inflated body
+    offset = gen_dist / 2.0
+    if cfg.landed_obstacles and len(idx):
+        landed = p_j[:, 2] <= cfg.landed_altitude_m + kappa * _sigma_z(cov_j)
+        body = np.maximum(d_tilde - delta_i - cfg.body_radius_m, 0.5 * np.minimum(d_tilde, eps))
+        offset = np.where(landed, body, offset)
+        generators = np.where(landed[:, None], p_i[:2] - 2.0 * offset[:, None] * u, generators)
     polygon = None
     if not collapsed and not (keep & (d <= 0.0)).any():
         vertices = circle * r_s
-        for k in np.flatnonzero(keep & (gen_dist / 2.0 < r_s)):
-            vertices = _clip(vertices, -u[k], gen_dist[k] / 2.0)
+        for k in np.flatnonzero(keep & (offset < r_s)):
+            vertices = _clip(vertices, -u[k], offset[k])
         if len(vertices) >= 3:
             candidate = Polygon(vertices + p_i[:2])
             if candidate.area > 0.0:

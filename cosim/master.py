@@ -291,7 +291,7 @@ class Master:
             comm_range_m=s.sensors.relative.range_m,
             vertical_range_m=s.sensors.relative.vertical_range_m,
             reach_m=low.v_max_mps * s.run.step_s, vertical_reach_m=sink_open * s.run.step_s,
-            epsilon=a.epsilon_m,
+            epsilon=a.epsilon_m, landed_obstacles=a.landed_obstacles,
         )  # fmt: skip
         return Avoidance(AvoidanceConfig(
             kind=kind, cell=cell, dt=s.run.step_s, pdf_sigma_m=low.pdf_sigma_m, k_p=low.k_p,

@@ -171,6 +171,11 @@ class AvoidanceSection(_Section):
     kappa: NonNegative = Field(3.0, description="coverage factor of the uncertainty margins")
     epsilon_m: Positive = Field(1e-2, description="small guard distance of the cell margins")
     emergency: bool = Field(True, description="the emergency rule of report §IV-E.4")
+    landed_obstacles: bool = Field(
+        True,
+        description="a landed agent is an obstacle (keep out of its body) rather than a peer "
+        "(the bisector, with the one-step shift); false: the report's cells",
+    )
     body_radius_m: Positive = Field(5.0, description="horizontal radius δ of a parachute")
     body_height_m: Positive = Field(10.0, description="height δ_z of a parachute")
     near_miss_m: NonNegative = Field(

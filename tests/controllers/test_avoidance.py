@@ -115,3 +115,71 @@ def test_centroid_option_is_validated():
     with pytest.raises(ValueError, match="centroid"):
         AvoidanceConfig(kind="linear", cell=CellConfig(), centroid="nearest")
     assert AvoidanceConfig(kind="linear", cell=CellConfig()).centroid == "weighted"
+
+
+# ------------------------------------------------------------- landed agents as obstacles
+
+
+def _landed_pair(d: float, landed_obstacles: bool, z_air: float = 30.0):
+    """Agent 0 airborne at (d, 0, z_air), agent 1 landed at the origin; exact beliefs."""
+    pos = np.array([[d, 0.0, z_air], [0.0, 0.0, 0.0]])
+    mean, cov, known = exact_beliefs(pos)
+    cell_cfg = CellConfig(landed_obstacles=landed_obstacles)
+    from controllers.voronoi import cells
+
+    return cells(mean, cov, known, cell_cfg)[0], cell_cfg
+
+
+@pytest.mark.parametrize("d", [16.0, 20.0, 30.0, 40.0])
+def test_a_landed_agent_is_an_obstacle_not_a_peer(d: float) -> None:
+    """With landed_obstacles the cell reaches the landed body (δ̃_i + δ from it); the report's
+    peer cell stops at the (shifted) bisector, far short of it."""
+    obstacle, cfg = _landed_pair(d, True)
+    peer, _ = _landed_pair(d, False)
+    x_min = obstacle.polygon.bounds[0]
+    reach = obstacle.inflated_radius + cfg.body_radius_m
+    assert x_min >= reach - 1e-9  # never into the landed body
+    if d - reach < obstacle.sensing_radius:  # the tangent half-plane cuts the disc
+        assert x_min == pytest.approx(reach, abs=0.01)  # + the 3σ projection of the belief
+    assert peer.polygon.bounds[0] >= x_min - 1e-9
+    if d < 36.0:  # the one-step shift of the peer cell applies: much smaller
+        assert peer.polygon.bounds[0] > x_min + 2.0
+
+
+def test_obstacle_cell_keeps_every_point_out_of_the_landed_body() -> None:
+    rng = np.random.default_rng(3)
+    for _ in range(200):
+        n = int(rng.integers(2, 6))
+        pos = np.column_stack([rng.uniform(-40, 40, (n, 2)), np.zeros(n)])
+        pos[0] = [rng.uniform(-40, 40), rng.uniform(-40, 40), 20.0]
+        gaps = np.linalg.norm(pos[1:, :2] - pos[0, :2], axis=1)
+        if gaps.min() < 11.0:
+            continue
+        mean, cov, known = exact_beliefs(pos)
+        from controllers.voronoi import cells
+
+        cell = cells(mean, cov, known, CellConfig(landed_obstacles=True))[0]
+        if cell.polygon is None:
+            continue
+        for j in range(1, n):
+            assert cell.polygon.distance(Point(pos[j, :2])) >= cell.inflated_radius + 5.0 - 1e-6
+
+
+@pytest.mark.parametrize("kind", ["linear", "unicycle"])
+def test_emergency_right_above_a_landed_agent_escapes_at_once(kind: str) -> None:
+    """Directly above a landed canopy the "away" vector is rounding noise; the agent escapes
+    along its heading (unicycle) or toward its goal (linear) and actually moves."""
+    cfg = AvoidanceConfig(kind=kind, cell=CellConfig(landed_obstacles=True), brake_altitude_m=0.0)
+    pos = np.array([[1e-7, -1e-7, 20.0], [0.0, 0.0, 0.0]])
+    heading = np.array([0.3, 0.0])
+    goals = np.array([[0.0, 30.0], [0.0, 0.0]])
+    out = Avoidance(cfg).step(goals, heading, np.array([2, 3]), *exact_beliefs(pos))
+    assert out.emergency[0]
+    if kind == "unicycle":
+        assert out.commands[0, 0] > 1.0  # forward speed, not turning on the spot
+        direction = np.array([math.cos(0.3), math.sin(0.3)])
+    else:
+        assert np.linalg.norm(out.commands[0, :2]) > 1.0
+        direction = np.array([0.0, 1.0])
+    away = out.goals[0] - pos[0, :2]
+    np.testing.assert_allclose(away / np.linalg.norm(away), direction, atol=1e-6)
