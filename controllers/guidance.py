@@ -16,10 +16,13 @@ Every agent i with the canopy open, on its own beliefs:
      Riccati recursion P_0 = S (the landing error x_N' S x_N closes the sum; without it the last
      input would be zero), K_r = (R + B'P_{r-1}B)^-1 B'P_{r-1}A,
      P_r = S + A'P_{r-1}(A - B K_r);
-   the desired centroid is c_d = c_i + dt u_c;
+   the desired centroid is c_d = c_i + b u_c. Once agents have landed only the others move the
+   centroid: with m of the n agents i knows still airborne, applying u to each of them moves the
+   centroid by (m/n) dt u, so the model's input matrix is B = b I, b = dt m / n (the report's
+   model (4), b = dt, holds until the first landing);
 3. the goal:
    - ``mode = "same"`` (same control, §III-C.1): the agent applies the centroid's input,
-     goal = p_i + dt u_c;
+     goal = p_i + dt u_c (with the airborne share b, the landed agents are made up for);
    - ``mode = "ik"`` (inverse kinematics, §III-C.2, Algorithm 1): the positions x of the agents
      i knows and believes still airborne minimize
          E(x) = |c_d - f(x)|^2 + w^2 |x_d - x|^2 + beta^2 |x - x0|^2,
@@ -27,6 +30,9 @@ Every agent i with the canopy open, on its own beliefs:
      x_d the postural targets (every agent toward the desired centroid, or toward the target:
      ``postural_target``), x0 the believed positions now; by damped least squares
          dx = (J'J + (w^2 + beta^2) I)^-1 (J' e_c + w^2 e_x + beta^2 (x0 - x)),
+     with beta_j^2 = beta^2 T / T_j (``ik_share = "time-to-ground"``: T_j the agent's time left
+     to the ground, T their mean, so that the agents with the most time take the largest share
+     of the correction; ``"uniform"``: beta_j = beta),
      x <- x + alpha dx with a backtracking line search on E (alpha = 1 first), until the step is
      below ``ik_tolerance_m`` or after ``ik_max_iterations``; goal = agent i's own new position.
      In the null space of J (the shape of the formation) the solution moves each agent the
@@ -166,16 +172,19 @@ class IkResult:
 
 
 def ik_solve(x0: np.ndarray, fixed: np.ndarray, desired: np.ndarray, postural: np.ndarray,
-             w: float, beta: float, tolerance_m: float = 1e-6, max_iterations: int = 50,
-             alpha: float = 1.0) -> IkResult:  # fmt: skip
+             w: float, beta: float | np.ndarray, tolerance_m: float = 1e-6,
+             max_iterations: int = 50, alpha: float = 1.0) -> IkResult:  # fmt: skip
     """Algorithm 1: damped least squares on the centroid task plus the postural task.
 
     x0 : (m, 2) movable agents now; fixed : (f, 2) agents that do not move (landed), part of the
     centroid; desired : (2,) desired centroid c_d; postural : (m, 2) postural targets x_d;
-    w : postural weight; beta : damping (> 0); alpha : the first step of the line search.
+    w : postural weight; beta : damping (> 0), one for all or (m,) one per agent (an agent with a
+    larger damping takes a smaller share of the centroid's correction, in inverse proportion to
+    beta_j^2); alpha : the first step of the line search.
 
-    The normal matrix J'J + lam I with J = (1/n)[I2 ... I2] (n = m + f) is inverted in closed
-    form per coordinate (Sherman-Morrison): (lam I + 11'/n^2)^-1 = (I - 11'/(n^2 lam + m)) / lam.
+    The normal matrix D + 11'/n^2 (per coordinate) with J = (1/n)[I2 ... I2] (n = m + f) and
+    D = diag(w^2 + beta_j^2) is inverted in closed form (Sherman-Morrison):
+    (D + a 11')^-1 g = D^-1 g - D^-1 1 (a 1'D^-1 g) / (1 + a 1'D^-1 1), a = 1/n^2.
     """
     x0 = np.asarray(x0, float)
     fixed = np.asarray(fixed, float).reshape(-1, 2)
@@ -184,15 +193,18 @@ def ik_solve(x0: np.ndarray, fixed: np.ndarray, desired: np.ndarray, postural: n
     m, n = len(x0), len(x0) + len(fixed)
     if m == 0:
         raise ValueError("no movable agent")
-    if not beta > 0:
+    b2 = np.broadcast_to(np.asarray(beta, float) ** 2, (m,))[:, None]
+    if not np.all(np.broadcast_to(np.asarray(beta, float), (m,)) > 0):
         raise ValueError("beta must be > 0")
     fixed_sum = fixed.sum(axis=0)
-    w2, b2 = w * w, beta * beta
-    lam = w2 + b2
+    w2 = w * w
+    inv = 1.0 / (w2 + b2)  # (m, 1) D^-1
+    a = 1.0 / (n * n)
+    denom = 1.0 + a * float(inv.sum())
 
     def energy(x: np.ndarray) -> float:
         e_c = desired - (x.sum(axis=0) + fixed_sum) / n
-        return float(e_c @ e_c + w2 * np.sum((postural - x) ** 2) + b2 * np.sum((x - x0) ** 2))
+        return float(e_c @ e_c + w2 * np.sum((postural - x) ** 2) + np.sum(b2 * (x - x0) ** 2))
 
     x = x0.copy()
     e_now = energy(x)
@@ -201,7 +213,8 @@ def ik_solve(x0: np.ndarray, fixed: np.ndarray, desired: np.ndarray, postural: n
         iterations += 1
         e_c = desired - (x.sum(axis=0) + fixed_sum) / n
         g = e_c / n + w2 * (postural - x) + b2 * (x0 - x)  # J'e_c + w^2 e_x + beta^2 (x0 - x)
-        dx = (g - g.sum(axis=0) / (n * n * lam + m)) / lam
+        dg = inv * g
+        dx = dg - inv * (a * dg.sum(axis=0) / denom)
         step = alpha
         while True:
             trial = x + step * dx
@@ -240,6 +253,7 @@ class GuidanceConfig:
     ik_max_iterations: int = 50
     landed_altitude_m: float = 0.5  # agents believed at or below this (+ 3 σ_z) are fixed in the IK
     landed_clearance_m: float = 15.0  # goals are kept this far from agents believed landed
+    ik_share: str = "time-to-ground"  # "time-to-ground" | "uniform": who corrects the centroid
 
     def __post_init__(self) -> None:
         if self.mode not in MODES:
@@ -250,6 +264,8 @@ class GuidanceConfig:
             raise ValueError(
                 f"postural_target must be centroid or target, not {self.postural_target!r}"
             )
+        if self.ik_share not in ("time-to-ground", "uniform"):
+            raise ValueError(f"ik_share must be time-to-ground or uniform, not {self.ik_share!r}")
         if self.postural_schedule not in ("distance", "time"):
             raise ValueError(
                 f"postural_schedule must be distance or time, not {self.postural_schedule!r}"
@@ -295,7 +311,7 @@ class GuidanceOutput:
     mode: str
     goals: np.ndarray  # (N, 2) the goal handed to the avoidance / low level
     centroid: np.ndarray  # (N, 2) each agent's centroid estimate c_i
-    desired_centroid: np.ndarray  # (N, 2) c_d = c_i + dt u_c
+    desired_centroid: np.ndarray  # (N, 2) c_d = c_i + dt share u_c
     input: np.ndarray  # (N, 2) u_c, the centroid's input
     gain: np.ndarray  # (N,) K[0, 0] used (the gains are isotropic for S, R multiples of I)
     horizon_steps: np.ndarray  # (N,) steps to go (0: infinite horizon)
@@ -303,6 +319,7 @@ class GuidanceOutput:
     iterations: np.ndarray  # (N,) IK iterations
     ik_error_m: np.ndarray  # (N,) |c_d - f(x)| after the IK
     guided: np.ndarray = field(default_factory=lambda: np.zeros(0, bool))  # (N,) canopy open
+    share: np.ndarray = field(default_factory=lambda: np.zeros(0))  # (N,) airborne share m/n
 
 
 @dataclass
@@ -314,20 +331,23 @@ class Guidance:
     #: landed memory: _landed_xy[i, j] where agent i last believed agent j on the ground
     _landed_xy: np.ndarray | None = None
     _landed: np.ndarray | None = None
-    _gains: np.ndarray | None = None
-    _K_inf: np.ndarray | None = None
+    _gains: dict[float, np.ndarray] = field(default_factory=dict)
+    _K_inf: dict[float, np.ndarray] = field(default_factory=dict)
 
-    def gain(self, steps_to_go: int) -> np.ndarray:
-        """The gain with ``steps_to_go`` inputs left (0 or "infinite" horizon: steady state)."""
+    def gain(self, steps_to_go: int, share: float = 1.0) -> np.ndarray:
+        """The gain with ``steps_to_go`` inputs left (0 or "infinite" horizon: steady state) for
+        the centroid model x+ = x + dt share u (``share``: the fraction of the agents that move)."""
         cfg = self.cfg
+        key = round(float(share), 12)
         if cfg.horizon == "infinite" or steps_to_go <= 0:
-            if self._K_inf is None:
-                self._K_inf = dlqr_gain(cfg.dt, cfg.S, cfg.R)
-            return self._K_inf
-        if self._gains is None or len(self._gains) < steps_to_go:
-            size = max(steps_to_go, 2 * (0 if self._gains is None else len(self._gains)), 64)
-            self._gains = finite_horizon_gains(cfg.dt, cfg.S, cfg.R, size)
-        return self._gains[steps_to_go - 1]
+            if key not in self._K_inf:
+                self._K_inf[key] = dlqr_gain(cfg.dt * share, cfg.S, cfg.R)
+            return self._K_inf[key]
+        gains = self._gains.get(key)
+        if gains is None or len(gains) < steps_to_go:
+            size = max(steps_to_go, 2 * (0 if gains is None else len(gains)), 64)
+            gains = self._gains[key] = finite_horizon_gains(cfg.dt * share, cfg.S, cfg.R, size)
+        return gains[steps_to_go - 1]
 
     def _remember_landed(self, mean: np.ndarray, known: np.ndarray, cov: np.ndarray | None
                          ) -> None:  # fmt: skip
@@ -372,6 +392,7 @@ class Guidance:
         horizon = np.zeros(n, int)
         weight, ik_err = np.zeros(n), np.zeros(n)
         iterations = np.zeros(n, int)
+        shares = np.ones(n)
         guided = np.asarray(phase) == 2
         sink = np.broadcast_to(
             cfg.sink_open_mps if sink_mps is None else np.asarray(sink_mps, float), (n,)
@@ -386,10 +407,12 @@ class Guidance:
             if cfg.horizon == "to-ground":
                 rate = max(float(sink[i]), 1e-3)
                 horizon[i] = max(1, math.ceil(max(own[i, 2], 0.0) / (rate * cfg.dt) - 1e-9))
-            K = self.gain(int(horizon[i]))
+            share = 1.0 if cfg.mode == "direct" else float(np.mean(~landed | (seen == i)))
+            shares[i] = share
+            K = self.gain(int(horizon[i]), share)
             gain[i] = K[0, 0]
             u[i] = -K @ (c - target)
-            c_d = c + cfg.dt * u[i]
+            c_d = c + cfg.dt * share * u[i]
             desired[i] = c_d
             if cfg.mode == "direct":
                 goals[i] = target
@@ -403,7 +426,13 @@ class Guidance:
                     cfg.postural_schedule, cfg.postural_weight, float(np.linalg.norm(c - target)),
                     cfg.postural_distance_m, t_s - self._opened_s[int(i)], cfg.postural_rate_per_s,
                 )  # fmt: skip
-                res = ik_solve(x0, fixed, c_d, np.broadcast_to(post, x0.shape), w, cfg.damping,
+                beta = cfg.damping
+                if cfg.ik_share == "time-to-ground":
+                    # each agent's share of the correction in proportion to its time left
+                    z = np.maximum(mean[i, seen[movable], 2], 0.0)
+                    t_left = np.maximum(z / cfg.sink_open_mps, cfg.dt)
+                    beta = cfg.damping * np.sqrt(t_left.mean() / t_left)
+                res = ik_solve(x0, fixed, c_d, np.broadcast_to(post, x0.shape), w, beta,
                                cfg.ik_tolerance_m, cfg.ik_max_iterations)  # fmt: skip
                 me = int(np.flatnonzero(seen[movable] == i)[0])
                 goals[i] = res.x[me]
@@ -413,4 +442,4 @@ class Guidance:
         return GuidanceOutput(mode=cfg.mode, goals=goals, centroid=centroid,
                               desired_centroid=desired, input=u, gain=gain,
                               horizon_steps=horizon, weight=weight, iterations=iterations,
-                              ik_error_m=ik_err, guided=guided)  # fmt: skip
+                              ik_error_m=ik_err, guided=guided, share=shares)  # fmt: skip

@@ -274,6 +274,7 @@ class Master:
             postural_distance_m=g.postural_distance_m, postural_rate_per_s=g.postural_rate_per_s,
             damping=g.damping, ik_tolerance_m=g.ik_tolerance_m,
             ik_max_iterations=g.ik_max_iterations, landed_clearance_m=g.landed_clearance_m,
+            ik_share=g.ik_share,
         ))  # fmt: skip
 
     def _avoidance(self, kind: str) -> Any:

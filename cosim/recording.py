@@ -170,7 +170,7 @@ GUIDANCE_SCHEMA = {
         **{k: _XY_SCHEMA for k in _GUIDANCE_XY},
         "gain": {"type": "number"}, "horizon_steps": {"type": "integer"},
         "postural_weight": {"type": "number"}, "ik_iterations": {"type": "integer"},
-        "ik_error_m": {"type": "number"},
+        "ik_error_m": {"type": "number"}, "airborne_share": {"type": "number"},
     },
 }  # fmt: skip
 METRICS_SCHEMA = _object_schema(
@@ -290,12 +290,13 @@ class GuidanceRecord(NamedTuple):
     iterations: np.ndarray  # (N,) int, IK iterations
     ik_error_m: np.ndarray  # (N,) |c_d - f(x)| after the IK
     guided: np.ndarray  # (N,) bool, canopy open
+    share: np.ndarray  # (N,) airborne share m/n of the centroid model: c_d = c + dt share u
 
 
 def guidance_record(out: Any) -> GuidanceRecord:
     return GuidanceRecord(out.mode, out.goals, out.centroid, out.desired_centroid, out.input,
                           out.gain, out.horizon_steps, out.weight, out.iterations,
-                          out.ik_error_m, out.guided)  # fmt: skip
+                          out.ik_error_m, out.guided, out.share)  # fmt: skip
 
 
 def _rings(polygons: list[Any]) -> tuple[np.ndarray, np.ndarray]:
@@ -559,8 +560,8 @@ class LogWriter:
         xy = [a.tolist() for a in (g.centroid, g.desired_centroid, g.goals, g.input)]
         rows = zip(*xy, g.guided.tolist(), g.gain.tolist(), g.horizon_steps.tolist(),
                    g.weight.tolist(), g.iterations.tolist(), g.ik_error_m.tolist(),
-                   strict=True)  # fmt: skip
-        for topic, (c, c_d, goal, u, guided, gain, steps, w, its, err) in zip(
+                   g.share.tolist(), strict=True)  # fmt: skip
+        for topic, (c, c_d, goal, u, guided, gain, steps, w, its, err, share) in zip(
             self.topics["guidance"], rows, strict=True
         ):
             rec.write_json(topic, "cosim.Guidance", GUIDANCE_SCHEMA, {
@@ -568,7 +569,7 @@ class LogWriter:
                 "desired_centroid": {"x": c_d[0], "y": c_d[1]},
                 "ik_target": {"x": goal[0], "y": goal[1]}, "input": {"x": u[0], "y": u[1]},
                 "gain": gain, "horizon_steps": steps, "postural_weight": w,
-                "ik_iterations": its, "ik_error_m": err}, t)  # fmt: skip
+                "ik_iterations": its, "ik_error_m": err, "airborne_share": share}, t)  # fmt: skip
         if "scene" not in self.groups:
             return []
         center = None

@@ -219,6 +219,11 @@ class GuidanceSection(_Section):
     landed_clearance_m: NonNegative = Field(
         15.0, description="goals are kept this far from agents believed landed (0: off)"
     )
+    ik_share: Literal["time-to-ground", "uniform"] = Field(
+        "time-to-ground",
+        description="IK: the agents share the centroid's correction in proportion to their time "
+        "left to the ground, or equally (the report)",
+    )
 
     @model_validator(mode="after")
     def _weights(self) -> GuidanceSection:

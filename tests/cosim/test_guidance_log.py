@@ -83,8 +83,8 @@ def test_guidance_topic_has_its_schema_and_the_lqr_step(logs):
             assert row["mode"] == "ik"
             assert set(row) == set(GUIDANCE_SCHEMA["properties"])
             c, c_d, u = row["centroid"], row["desired_centroid"], row["input"]
-            assert c_d["x"] == pytest.approx(c["x"] + dt * u["x"], abs=1e-9)
-            assert c_d["y"] == pytest.approx(c["y"] + dt * u["y"], abs=1e-9)
+            assert c_d["x"] == pytest.approx(c["x"] + dt * row["airborne_share"] * u["x"], abs=1e-9)
+            assert c_d["y"] == pytest.approx(c["y"] + dt * row["airborne_share"] * u["y"], abs=1e-9)
             if row["guided"]:
                 guided_steps += 1
                 assert row["horizon_steps"] >= 1 and row["gain"] > 0
