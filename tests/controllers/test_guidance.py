@@ -611,3 +611,42 @@ def test_guidance_keeps_goals_off_landed_agents() -> None:
     assert np.linalg.norm(out.goals[0]) == pytest.approx(15.0, rel=1e-9)
     # the nearest point off the landed canopy: on the agent's side, no need to fly over it
     assert out.goals[0][0] > 0
+
+
+# ------------------------------------------------------ landed agents in the centroid model
+
+
+def test_same_control_makes_up_for_the_landed_agents() -> None:
+    """One of two agents landed: the centroid model's input matrix is dt m/n, so the airborne
+    agent's same-control goal puts the pair's centroid on the target (dead-beat LQR)."""
+    cfg = GuidanceConfig(mode="same", target_xy=(0.0, 0.0), horizon="infinite",
+                         landed_clearance_m=0.0)  # fmt: skip
+    mean = np.zeros((2, 2, 3))
+    mean[:, 0] = [30.0, 0.0, 200.0]
+    mean[:, 1] = [10.0, 0.0, 0.0]
+    out = Guidance(cfg).step(0.0, np.array([2, 3]), mean, np.ones((2, 2), bool))
+    assert out.share[0] == pytest.approx(0.5)
+    K = dlqr_gain(0.5, cfg.S, cfg.R)
+    np.testing.assert_allclose(out.gain[0], K[0, 0], rtol=1e-12)
+    pair = 0.5 * (out.goals[0] + mean[0, 1, :2])
+    assert np.linalg.norm(pair) < 0.01 * 20.0  # the centroid was 20 m off
+    np.testing.assert_allclose(out.desired_centroid[0],
+                               out.centroid[0] + 0.5 * out.input[0], atol=1e-12)  # fmt: skip
+
+
+@pytest.mark.parametrize("share, ratio", [("time-to-ground", 4.0), ("uniform", 1.0)])
+def test_ik_shares_the_correction_by_time_to_ground(share: str, ratio: float) -> None:
+    """Two airborne agents (100 m and 400 m up) and a landed one; without posture the one with
+    four times the time left takes four times the correction (uniform: equal shares)."""
+    cfg = GuidanceConfig(mode="ik", target_xy=(0.0, 0.0), postural_weight=0.0, ik_share=share,
+                         landed_clearance_m=0.0, horizon="infinite")  # fmt: skip
+    pos = np.array([[30.0, 0.0, 100.0], [30.0, 10.0, 400.0], [30.0, -10.0, 0.0]])
+    mean = np.broadcast_to(pos, (3, 3, 3)).copy()
+    out = Guidance(cfg).step(0.0, np.array([2, 2, 3]), mean, np.ones((3, 3), bool))
+    # agent 0's own IK solution for both airborne agents is not returned, only its goal; the
+    # shares follow from the goals of agents 0 and 1 (same beliefs, same problem)
+    d0 = np.linalg.norm(out.goals[0] - pos[0, :2])
+    d1 = np.linalg.norm(out.goals[1] - pos[1, :2])
+    assert d1 / d0 == pytest.approx(ratio, rel=1e-3)
+    c_new = (out.goals[0] + out.goals[1] + pos[2, :2]) / 3
+    assert np.linalg.norm(c_new - out.desired_centroid[0]) < 1e-3
