@@ -650,3 +650,25 @@ def test_ik_shares_the_correction_by_time_to_ground(share: str, ratio: float) ->
     assert d1 / d0 == pytest.approx(ratio, rel=1e-3)
     c_new = (out.goals[0] + out.goals[1] + pos[2, :2]) / 3
     assert np.linalg.norm(c_new - out.desired_centroid[0]) < 1e-3
+
+
+def test_guidance_is_local_to_each_agents_row() -> None:
+    """DESIGN §4: agent i's goal depends only on row i of the beliefs (and its own phase)."""
+    rng = np.random.default_rng(7)
+    n = 6
+    mean = rng.uniform(-200, 200, (n, n, 3))
+    mean[..., 2] = rng.uniform(50, 500, (n, n))
+    known = rng.random((n, n)) < 0.6
+    np.fill_diagonal(known, True)
+    phase = np.full(n, 2)
+    for mode in ("ik", "same"):
+        cfg = GuidanceConfig(mode=mode, target_xy=(0.0, 0.0))
+        base = Guidance(cfg).step(3.0, phase, mean, known)
+        other = mean.copy()
+        other[1:] = rng.uniform(-200, 200, other[1:].shape)  # every row but agent 0's
+        known2 = known.copy()
+        known2[1:] = rng.random((n - 1, n)) < 0.5
+        np.fill_diagonal(known2, True)
+        moved = Guidance(cfg).step(3.0, phase, other, known2)
+        np.testing.assert_array_equal(base.goals[0], moved.goals[0])
+        np.testing.assert_array_equal(base.desired_centroid[0], moved.desired_centroid[0])
