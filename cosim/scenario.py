@@ -20,7 +20,7 @@ from collections.abc import Iterable, Sequence
 from pathlib import Path
 from typing import Annotated, Any, Literal
 
-from pydantic import BaseModel, ConfigDict, Field, ValidationError, model_validator
+from pydantic import BaseModel, ConfigDict, Field, ValidationError, field_validator, model_validator
 
 __all__ = ["Scenario", "ScenarioError", "load_scenario", "apply_overrides", "to_ns"]
 
@@ -224,6 +224,25 @@ class GuidanceSection(_Section):
         description="IK: the agents share the centroid's correction in proportion to their time "
         "left to the ground, or equally (the report)",
     )
+
+    @field_validator("state_weight", "input_weight", mode="before")
+    @classmethod
+    def _weight_shape(cls, value: Any) -> Any:
+        what = "a positive number (times I2) or a symmetric positive definite 2x2 matrix"
+        if isinstance(value, bool):
+            raise ValueError(f"{value!r} is not {what}")
+        if isinstance(value, int | float):
+            if not value > 0:
+                raise ValueError(f"{value!r} is not {what}")
+            return value
+        ok = isinstance(value, list) and len(value) == 2 and all(
+            isinstance(row, list) and len(row) == 2
+            and all(isinstance(v, int | float) and not isinstance(v, bool) for v in row)
+            for row in value
+        )  # fmt: skip
+        if not ok:
+            raise ValueError(f"{value!r} is not {what}")
+        return value
 
     @model_validator(mode="after")
     def _weights(self) -> GuidanceSection:

@@ -164,6 +164,16 @@ def format_table(rows: list[dict[str, Any]]) -> str:
                 f"{n:>3} | {cell(ik, 'dist', ref and ref[0])} {cell(no, 'dist', ref and ref[1])} | "
                 f"{cell(ik, 'rms', ref and ref[2])} {cell(no, 'rms', ref and ref[3])} | {col}"
             )
+    seps = sorted(r["min_separation_m"] for r in rows if r["min_separation_m"] is not None)
+    collisions = sum(r["collisions"] for r in rows)
+    if seps:
+        q5 = seps[max(0, int(0.05 * len(seps)) - 1)]
+        bound = f"{3 / len(rows):.1%}" if not collisions else "-"
+        lines += ["", f"safety: {collisions} collisions, "
+                  f"{sum(r['near_misses'] for r in rows)} near misses in {len(rows)} runs "
+                  f"(95 % upper bound on the rate of runs with a collision: {bound}); minimum "
+                  f"separation min {seps[0]:.2f} m, 5 % quantile {q5:.2f} m, median "
+                  f"{seps[len(seps) // 2]:.2f} m"]  # fmt: skip
     return "\n".join(lines)
 
 

@@ -43,6 +43,13 @@ CASES = [
     ('[run]\nstep_s = 1.0\n[plant]\nmodel = "parafoil"\n', "plant.model = 'parafoil'"),
     ("[run]\nstep_s = 1.0\n[[events]]\nat_s = 2\nkind = \"gps_outage\"\nagents = [9]\n[swarm]\ncount = 3\n", "agents [9] do not exist"),
     ("[run\nstep_s = 1.0\n", "not valid TOML"),
+    ('[run]\nstep_s = 1.0\n[guidance]\nmode = "IK"\n', "guidance.mode = 'IK'"),
+    ("[run]\nstep_s = 1.0\n[guidance]\nstate_weight = [[1.0, 2.0], [3.0, 4.0]]\n", "the matrix must be symmetric"),
+    ("[run]\nstep_s = 1.0\n[guidance]\ninput_weight = [[1.0, 2.0], [2.0, 1.0]]\n", "the matrix must be positive definite"),
+    ("[run]\nstep_s = 1.0\n[guidance]\nstate_weight = -1.0\n", "guidance.state_weight: -1.0 is not a positive number"),
+    ("[run]\nstep_s = 1.0\n[guidance]\ndamping = 0\n", "guidance.damping = 0"),
+    ("[run]\nstep_s = 1.0\n[guidance]\npostural_wieght = 1\n", "did you mean guidance.postural_weight?"),
+    ("[run]\nstep_s = 1.0\n[guidance]\nik_max_iterations = 0\n", "guidance.ik_max_iterations = 0"),
 ]  # fmt: skip
 
 
