@@ -75,3 +75,31 @@ def test_paper_scenarios_default_to_the_report_chain() -> None:
         sc = load_scenario(ROOT / "scenarios" / f"{name}.toml")
         assert sc.guidance.mode == "ik" and sc.guidance.horizon == "to-ground"
         assert sc.avoidance.enabled and sc.localization.enabled
+
+
+def _row(model: str, n: int, mode: str, seed: int, dist: float, rms: float, col: int = 0) -> dict:
+    return {"model": model, "count": n, "mode": mode, "seed": seed, "centroid_error_m": dist,
+            "rms_to_target_m": rms, "collisions": col, "near_misses": 0,
+            "min_separation_m": 20.0}  # fmt: skip
+
+
+def test_table_check_flags_each_target() -> None:
+    ref = REPORT["linear"][3]  # dist IK 6.21, dist no IK 3.05
+    good = [_row("linear", 3, "ik", s, 1.0, 20.0) for s in (1, 2)]
+    good += [_row("linear", 3, "no_ik", s, 1.0, 30.0) for s in (1, 2)]
+    assert check(good) == []
+    # the mean over seeds decides: one seed above the report is fine if the mean is not
+    above = [dict(r) for r in good]
+    above[2]["centroid_error_m"] = ref[1] + 1.0  # mean (ref + 2) / 2 < ref
+    assert check(above) == []
+    above[3]["centroid_error_m"] = ref[1] + 1.0
+    assert any("no_ik: centroid distance" in f for f in check(above))
+    worse = [dict(r) for r in good]
+    for r in worse:
+        if r["mode"] == "ik":
+            r["rms_to_target_m"] = 30.0
+    assert any("RMS with IK 30.00 m >= without 30.00 m" in f for f in check(worse))
+    crash = [dict(r) for r in good]
+    crash[0]["collisions"] = 1
+    assert any("1 collisions" in f for f in check(crash))
+    assert "safety: 1 collisions" in format_table(crash)
