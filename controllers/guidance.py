@@ -382,6 +382,12 @@ class Guidance:
         """
         cfg = self.cfg
         n = len(phase)
+        mean, known = np.asarray(mean, float), np.asarray(known, bool)
+        if mean.shape != (n, n, 3) or known.shape != (n, n):
+            raise ValueError(f"beliefs of {n} agents: mean (N, N, 3) and known (N, N), not "
+                             f"{mean.shape} and {known.shape}")  # fmt: skip
+        if cov is not None and np.shape(cov) != (n, n, 3, 3):
+            raise ValueError(f"cov must have shape {(n, n, 3, 3)}, not {np.shape(cov)}")
         own = np.einsum("iik->ik", mean)
         self._remember_landed(mean, known, cov)
         assert self._landed is not None and self._landed_xy is not None

@@ -672,3 +672,13 @@ def test_guidance_is_local_to_each_agents_row() -> None:
         moved = Guidance(cfg).step(3.0, phase, other, known2)
         np.testing.assert_array_equal(base.goals[0], moved.goals[0])
         np.testing.assert_array_equal(base.desired_centroid[0], moved.desired_centroid[0])
+
+
+def test_step_rejects_beliefs_of_the_wrong_shape() -> None:
+    g = Guidance(GuidanceConfig(mode="ik", target_xy=(0.0, 0.0)))
+    with pytest.raises(ValueError, match="mean"):
+        g.step(0.0, np.full(3, 2), np.zeros((3, 2, 3)), np.ones((3, 3), bool))
+    with pytest.raises(ValueError, match="cov"):
+        g.step(
+            0.0, np.full(2, 2), np.zeros((2, 2, 3)), np.ones((2, 2), bool), cov=np.zeros((2, 3, 3))
+        )
