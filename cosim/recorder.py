@@ -318,7 +318,8 @@ class Recorder:
         message : Mapping
             The message: str keys; values may be numbers, str, bool, None, lists, mappings,
             numpy scalars and arrays (converted with ``tolist``). A flat dict of Python
-            numbers, str, bool, None and lists of them (up to two levels) takes a fast path
+            numbers, str, bool, None, lists of them (up to two levels) and dicts of them (one
+            level) takes a fast path
             (about 1 us for 8 floats). Numbers are written with the shortest text that reads
             back to the same float (orjson).
         log_time_ns : int
@@ -702,7 +703,8 @@ def _flat_json(message: Any) -> bytes | None:
     """JSON of a flat message, or None for the general path (which also names a NaN's key).
 
     Flat: a dict whose values are Python numbers, str, bool or None, or lists of those or of
-    lists of those (what ``ndarray.tolist()`` gives for 1-D and 2-D arrays), with no NaN/inf.
+    lists of those (what ``ndarray.tolist()`` gives for 1-D and 2-D arrays), or dicts of those
+    (one level, as ``{"x": .., "y": ..}``), with no NaN/inf.
     orjson raises TypeError for a key that is not a str and an integer beyond 64 bits.
     """
     if type(message) is not dict:
@@ -727,6 +729,13 @@ def _flat_json(message: Any) -> bytes | None:
                         elif type(x) not in _SCALAR_TYPES:
                             return None
                 elif kind not in _SCALAR_TYPES:
+                    return None
+        elif kind is dict:  # one level of nesting, e.g. {"x": 1.0, "y": 2.0}
+            for x in value.values():
+                if type(x) is float:
+                    if not isfinite(x):
+                        return None
+                elif type(x) not in _SCALAR_TYPES:
                     return None
         elif kind not in _SCALAR_TYPES:
             return None

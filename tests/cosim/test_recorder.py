@@ -826,3 +826,14 @@ def test_log_message_levels():
     assert scene.log_message(0, "ERROR", "", "").level == Log.ERROR
     with pytest.raises(ValueError, match="level"):
         scene.log_message(0, "info", "x", "y")
+
+
+def test_one_level_of_dicts_takes_the_fast_path_with_the_same_bytes():
+    from cosim.recorder import _dumps, _flat_json, _jsonable
+
+    message = {"mode": "ik", "c": {"x": 1.5, "y": -2.0}, "n": 3, "ok": True}
+    fast = _flat_json(message)
+    assert fast is not None
+    assert fast == _dumps(_jsonable(message, "/t", ""))
+    assert _flat_json({"c": {"x": float("nan")}}) is None  # NaN: the general path names it
+    assert _flat_json({"c": {"x": {"deep": 1.0}}}) is None  # two levels: general path
