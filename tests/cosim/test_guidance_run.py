@@ -103,3 +103,17 @@ def test_table_check_flags_each_target() -> None:
     crash[0]["collisions"] = 1
     assert any("1 collisions" in f for f in check(crash))
     assert "safety: 1 collisions" in format_table(crash)
+
+
+@pytest.mark.parametrize(("name", "seed"), [("paper_linear_9", 1), ("paper_linear_9", 2),
+                                            ("paper_unicycle_13", 1)])  # fmt: skip
+def test_paper_scenarios_land_the_centroid_with_the_whole_chain(name: str, seed: int) -> None:
+    """Noise on (report levels), localization, IK guidance, avoidance: every agent lands, no
+    collision, the centroid within a few metres of the target (measured 0.6-4 m over 16 runs)."""
+    sc = load_scenario(ROOT / "scenarios" / f"{name}.toml", ["record.enabled=false",
+                                                              f"run.seed={seed}"])  # fmt: skip
+    m = Master(sc, []).run().metrics
+    assert m["landed"] == m["agents"]
+    assert m["collisions"] == 0
+    assert m["centroid_error_m"] < 8.0
+    assert m["rms_to_target_m"] < 60.0
