@@ -142,24 +142,26 @@ def postural_weight(schedule: str, w_max: float, distance_m: float, scale_m: flo
 def keep_clear(goal: np.ndarray, position: np.ndarray, taken: np.ndarray, clearance: float,
                passes: int = 3) -> np.ndarray:  # fmt: skip
     """The goal pushed out of the discs of radius ``clearance`` round the landing spots already
-    taken (radially from the spot; from the agent's side when the goal is on the spot)."""
+    taken: radially out of the disc it is deepest in (from the agent's side when the goal is on
+    the spot), again while it lies in one, at most ``passes`` times the number of spots."""
     g = np.asarray(goal, float).copy()
-    for _ in range(passes):
-        moved = False
-        for spot in np.asarray(taken, float).reshape(-1, 2):
-            d = g - spot
-            r = float(np.hypot(*d))
-            if r >= clearance:
-                continue
-            if r < 1e-9:
-                d = np.asarray(position, float) - spot
-                r = float(np.hypot(*d))
-                if r < 1e-9:
-                    d, r = np.array([1.0, 0.0]), 1.0
-            g = spot + clearance * d / r
-            moved = True
-        if not moved:
+    spots = np.asarray(taken, float).reshape(-1, 2)
+    c2 = clearance * clearance
+    for _ in range(passes * len(spots)):
+        d = g - spots
+        r2 = d[:, 0] * d[:, 0] + d[:, 1] * d[:, 1]
+        k = int(np.argmin(r2))
+        if r2[k] >= c2:
             break
+        spot = spots[k]
+        r = math.sqrt(r2[k])
+        if r < 1e-9:
+            v = np.asarray(position, float) - spot
+            r = math.hypot(v[0], v[1])
+            v, r = (v, r) if r >= 1e-9 else (np.array([1.0, 0.0]), 1.0)
+        else:
+            v = d[k]
+        g = spot + clearance * v / r
     return g
 
 
@@ -177,7 +179,8 @@ def ik_solve(x0: np.ndarray, fixed: np.ndarray, desired: np.ndarray, postural: n
     """Algorithm 1: damped least squares on the centroid task plus the postural task.
 
     x0 : (m, 2) movable agents now; fixed : (f, 2) agents that do not move (landed), part of the
-    centroid; desired : (2,) desired centroid c_d; postural : (m, 2) postural targets x_d;
+    centroid; desired : (2,) desired centroid c_d; postural : (m, 2) postural targets x_d, or
+    (2,) one for all;
     w : postural weight; beta : damping (> 0), one for all or (m,) one per agent (an agent with a
     larger damping takes a smaller share of the centroid's correction, in inverse proportion to
     beta_j^2); alpha : the first step of the line search.
@@ -193,18 +196,28 @@ def ik_solve(x0: np.ndarray, fixed: np.ndarray, desired: np.ndarray, postural: n
     m, n = len(x0), len(x0) + len(fixed)
     if m == 0:
         raise ValueError("no movable agent")
-    b2 = np.broadcast_to(np.asarray(beta, float) ** 2, (m,))[:, None]
-    if not np.all(np.broadcast_to(np.asarray(beta, float), (m,)) > 0):
+    beta = np.asarray(beta, float)
+    if beta.ndim and beta.shape != (m,):
+        raise ValueError(f"beta must be a number or have shape ({m},), not {beta.shape}")
+    if not np.all(beta > 0):
         raise ValueError("beta must be > 0")
-    fixed_sum = fixed.sum(axis=0)
     w2 = w * w
-    inv = 1.0 / (w2 + b2)  # (m, 1) D^-1
     a = 1.0 / (n * n)
-    denom = 1.0 + a * float(inv.sum())
+    if beta.ndim:
+        b2 = (beta * beta)[:, None]  # (m, 1)
+        inv = 1.0 / (w2 + b2)  # D^-1
+        denom = 1.0 + a * float(inv.sum())
+    else:
+        b2 = float(beta) ** 2
+        inv = 1.0 / (w2 + b2)
+        denom = 1.0 + a * m * inv
+    fixed_sum = fixed.sum(axis=0)
 
     def energy(x: np.ndarray) -> float:
         e_c = desired - (x.sum(axis=0) + fixed_sum) / n
-        return float(e_c @ e_c + w2 * np.sum((postural - x) ** 2) + np.sum(b2 * (x - x0) ** 2))
+        e_x = postural - x
+        moved = x - x0
+        return float(e_c @ e_c + w2 * np.vdot(e_x, e_x) + np.vdot(b2 * moved, moved))
 
     x = x0.copy()
     e_now = energy(x)
@@ -408,12 +421,14 @@ class Guidance:
             seen = np.flatnonzero(known[i] | self._landed[i])
             xy = np.where(known[i, seen, None], mean[i, seen, :2], self._landed_xy[i, seen])
             landed = self._landed[i, seen]
-            c = xy.mean(axis=0)
+            c = xy.sum(axis=0) / len(xy)
             centroid[i] = c
             if cfg.horizon == "to-ground":
                 rate = max(float(sink[i]), 1e-3)
                 horizon[i] = max(1, math.ceil(max(own[i, 2], 0.0) / (rate * cfg.dt) - 1e-9))
-            share = 1.0 if cfg.mode == "direct" else float(np.mean(~landed | (seen == i)))
+            movable = ~landed
+            movable[seen == i] = True
+            share = 1.0 if cfg.mode == "direct" else int(movable.sum()) / len(seen)
             shares[i] = share
             K = self.gain(int(horizon[i]), share)
             gain[i] = K[0, 0]
@@ -425,7 +440,6 @@ class Guidance:
             elif cfg.mode == "same":
                 goals[i] = own[i, :2] + cfg.dt * u[i]
             else:
-                movable = ~landed | (seen == i)
                 x0, fixed = xy[movable], xy[~movable]
                 post = target if cfg.postural_target == "target" else c_d
                 w = postural_weight(
@@ -437,9 +451,9 @@ class Guidance:
                     # each agent's share of the correction in proportion to its time left
                     z = np.maximum(mean[i, seen[movable], 2], 0.0)
                     t_left = np.maximum(z / cfg.sink_open_mps, cfg.dt)
-                    beta = cfg.damping * np.sqrt(t_left.mean() / t_left)
-                res = ik_solve(x0, fixed, c_d, np.broadcast_to(post, x0.shape), w, beta,
-                               cfg.ik_tolerance_m, cfg.ik_max_iterations)  # fmt: skip
+                    beta = cfg.damping * np.sqrt(t_left.sum() / len(t_left) / t_left)
+                res = ik_solve(x0, fixed, c_d, post, w, beta, cfg.ik_tolerance_m,
+                               cfg.ik_max_iterations)  # fmt: skip
                 me = int(np.flatnonzero(seen[movable] == i)[0])
                 goals[i] = res.x[me]
                 weight[i], iterations[i], ik_err[i] = w, res.iterations, res.centroid_error_m
