@@ -82,20 +82,31 @@ __all__ = [
     "IkResult",
     "postural_weight",
     "keep_clear",
+    "weight_matrix",
 ]
 
 MODES = ("ik", "same", "direct")
 
 
-def _matrix(value: float | np.ndarray, name: str) -> np.ndarray:
+def weight_matrix(value: float | np.ndarray, name: str, *, definite: bool = True) -> np.ndarray:
+    """An LQR weight as a symmetric 2x2 matrix: a number (times I2) or a 2x2 matrix, symmetric,
+    positive definite (semi-definite when ``definite`` is False).
+
+    Raises ValueError naming ``name`` otherwise (also used by the scenario's validation).
+    """
     m = np.asarray(value, float)
     if m.ndim == 0:
         m = float(m) * np.eye(2)
     if m.shape != (2, 2) or not np.all(np.isfinite(m)):
         raise ValueError(f"{name} must be a number or a 2x2 matrix, not {value!r}")
     if not np.allclose(m, m.T):
-        raise ValueError(f"{name} must be symmetric: {m.tolist()}")
-    return 0.5 * (m + m.T)
+        raise ValueError(f"{name} = {value}: the matrix must be symmetric")
+    m = 0.5 * (m + m.T)
+    lowest = float(np.min(np.linalg.eigvalsh(m)))
+    if lowest <= 0 if definite else lowest < 0:
+        kind = "definite" if definite else "semi-definite"
+        raise ValueError(f"{name} = {value}: the matrix must be positive {kind}")
+    return m
 
 
 def dlqr_gain(dt: float, S: np.ndarray, R: np.ndarray) -> np.ndarray:
@@ -116,9 +127,9 @@ def finite_horizon_gains(dt: float, S: np.ndarray, R: np.ndarray, steps: int,
     """
     if steps < 1:
         raise ValueError("steps must be >= 1")
-    S, R = _matrix(S, "S"), _matrix(R, "R")
+    S, R = weight_matrix(S, "S", definite=False), weight_matrix(R, "R")
     A, B = np.eye(2), dt * np.eye(2)
-    P = S if terminal is None else _matrix(terminal, "terminal")
+    P = S if terminal is None else weight_matrix(terminal, "terminal", definite=False)
     out = np.empty((steps, 2, 2))
     for r in range(steps):
         K = np.linalg.solve(R + B.T @ P @ B, B.T @ P @ A)
@@ -301,20 +312,16 @@ class GuidanceConfig:
             raise ValueError("ik_max_iterations must be an integer")
         if self.ik_max_iterations < 1:
             raise ValueError("ik_max_iterations must be >= 1")
-        S = _matrix(self.state_weight, "state_weight")
-        R = _matrix(self.input_weight, "input_weight")
-        if np.min(np.linalg.eigvalsh(S)) < 0:
-            raise ValueError("state_weight S must be positive semi-definite")
-        if np.min(np.linalg.eigvalsh(R)) <= 0:
-            raise ValueError("input_weight R must be positive definite")
+        weight_matrix(self.state_weight, "state_weight", definite=False)
+        weight_matrix(self.input_weight, "input_weight")
 
     @property
     def S(self) -> np.ndarray:
-        return _matrix(self.state_weight, "state_weight")
+        return weight_matrix(self.state_weight, "state_weight", definite=False)
 
     @property
     def R(self) -> np.ndarray:
-        return _matrix(self.input_weight, "input_weight")
+        return weight_matrix(self.input_weight, "input_weight")
 
 
 @dataclass

@@ -20,7 +20,15 @@ from collections.abc import Iterable, Sequence
 from pathlib import Path
 from typing import Annotated, Any, Literal
 
-from pydantic import BaseModel, ConfigDict, Field, ValidationError, field_validator, model_validator
+from pydantic import (
+    BaseModel,
+    ConfigDict,
+    Field,
+    ValidationError,
+    ValidationInfo,
+    field_validator,
+    model_validator,
+)
 
 __all__ = ["Scenario", "ScenarioError", "load_scenario", "apply_overrides", "to_ns"]
 
@@ -227,35 +235,21 @@ class GuidanceSection(_Section):
 
     @field_validator("state_weight", "input_weight", mode="before")
     @classmethod
-    def _weight_shape(cls, value: Any) -> Any:
+    def _weight(cls, value: Any, info: ValidationInfo) -> Any:
+        from controllers.guidance import weight_matrix
+
         what = "a positive number (times I2) or a symmetric positive definite 2x2 matrix"
-        if isinstance(value, bool):
-            raise ValueError(f"{value!r} is not {what}")
-        if isinstance(value, int | float):
-            if not value > 0:
-                raise ValueError(f"{value!r} is not {what}")
-            return value
-        ok = isinstance(value, list) and len(value) == 2 and all(
-            isinstance(row, list) and len(row) == 2
+        number = isinstance(value, int | float) and not isinstance(value, bool)
+        rows = isinstance(value, list) and all(
+            isinstance(row, list)
             and all(isinstance(v, int | float) and not isinstance(v, bool) for v in row)
             for row in value
         )  # fmt: skip
-        if not ok:
+        if not (number and value > 0) and not rows:
             raise ValueError(f"{value!r} is not {what}")
+        if rows:
+            weight_matrix(value, info.field_name)  # shape, symmetric, positive definite
         return value
-
-    @model_validator(mode="after")
-    def _weights(self) -> GuidanceSection:
-        for name in ("state_weight", "input_weight"):
-            value = getattr(self, name)
-            if isinstance(value, list):
-                m = [[float(v) for v in row] for row in value]
-                (a, b), (c, d) = m
-                if abs(b - c) > 1e-12 * max(1.0, abs(b), abs(c)):
-                    raise ValueError(f"{name} = {value}: the matrix must be symmetric")
-                if not (a > 0 and a * d - b * c > 0):
-                    raise ValueError(f"{name} = {value}: the matrix must be positive definite")
-        return self
 
 
 class LowLevelSection(_Section):
