@@ -72,6 +72,8 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from .voronoi import believed_landed
+
 __all__ = [
     "GuidanceConfig",
     "GuidanceOutput",
@@ -376,10 +378,7 @@ class Guidance:
         if self._landed is None or self._landed.shape != (n, n):
             self._landed = np.zeros((n, n), bool)
             self._landed_xy = np.zeros((n, n, 2))
-        limit = self.cfg.landed_altitude_m
-        if cov is not None:
-            limit = limit + 3.0 * np.sqrt(np.maximum(cov[:, :, 2, 2], 0.0))
-        down = known & (mean[:, :, 2] <= limit)
+        down = known & believed_landed(mean[:, :, 2], cov, self.cfg.landed_altitude_m)
         np.fill_diagonal(down, False)
         self._landed |= down
         assert self._landed_xy is not None

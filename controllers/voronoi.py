@@ -110,7 +110,7 @@ from dataclasses import dataclass, fields
 import numpy as np
 from shapely.geometry import Polygon
 
-__all__ = ["Cell", "CellConfig", "agent_cell", "cells"]
+__all__ = ["Cell", "CellConfig", "agent_cell", "believed_landed", "cells"]
 
 
 @dataclass(frozen=True)
@@ -210,6 +210,17 @@ def _sigma_z(cov: np.ndarray) -> np.ndarray:
     return np.sqrt(np.maximum(cov[..., 2, 2], 0.0))
 
 
+def believed_landed(z: np.ndarray, cov: np.ndarray | None, altitude_m: float,
+                    kappa: float = 3.0) -> np.ndarray:  # fmt: skip
+    """Which beliefs put their agent on the ground: ``z ≤ altitude_m + κ σ_z``.
+
+    z : (...) believed altitudes, m; cov : (..., 3, 3) their covariances, m² (None: σ_z = 0).
+    Shared by the cells (a landed agent is an obstacle) and the guidance (it is fixed).
+    """
+    limit = altitude_m if cov is None else altitude_m + kappa * _sigma_z(np.asarray(cov))
+    return np.asarray(z) <= limit
+
+
 def _unit_circle(n: int) -> np.ndarray:
     """(n, 2) counter-clockwise vertices of the regular n-gon inscribed in the unit circle."""
     angle = 2.0 * np.pi * np.arange(n) / n
@@ -297,7 +308,7 @@ def _cell_from_candidates(
     # landed agent is an obstacle, not a peer: the half-plane is tangent to its inflated body
     offset = gen_dist / 2.0
     if cfg.landed_obstacles and len(idx):
-        landed = p_j[:, 2] <= cfg.landed_altitude_m + kappa * _sigma_z(cov_j)
+        landed = believed_landed(p_j[:, 2], cov_j, cfg.landed_altitude_m, kappa)
         body = np.maximum(d_tilde - delta_i - cfg.body_radius_m, 0.5 * np.minimum(d_tilde, eps))
         offset = np.where(landed, body, offset)
         generators = np.where(landed[:, None], p_i[:2] - 2.0 * offset[:, None] * u, generators)
