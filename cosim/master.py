@@ -266,15 +266,10 @@ class Master:
             return None
         from controllers.guidance import Guidance, GuidanceConfig
 
+        # the [guidance] keys are GuidanceConfig fields of the same names
         return Guidance(GuidanceConfig(
-            mode=g.mode, target_xy=tuple(s.swarm.target_m), dt=s.run.step_s,
-            state_weight=g.state_weight, input_weight=g.input_weight, horizon=g.horizon,
-            sink_open_mps=s.lowlevel.sink_open_mps, postural_target=g.postural_target,
-            postural_schedule=g.postural_schedule, postural_weight=g.postural_weight,
-            postural_distance_m=g.postural_distance_m, postural_rate_per_s=g.postural_rate_per_s,
-            damping=g.damping, ik_tolerance_m=g.ik_tolerance_m,
-            ik_max_iterations=g.ik_max_iterations, landed_clearance_m=g.landed_clearance_m,
-            ik_share=g.ik_share,
+            **g.model_dump(), target_xy=tuple(s.swarm.target_m), dt=s.run.step_s,
+            sink_open_mps=s.lowlevel.sink_open_mps,
         ))  # fmt: skip
 
     def _avoidance(self, kind: str) -> Any:
