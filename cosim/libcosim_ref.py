@@ -454,40 +454,19 @@ class LibcosimSwarm(_Swarm):
             )
 
     def get_real(self, names: Sequence[str]) -> np.ndarray:
-        """Current Real values of every instance (last-value observer).
-
-        Parameters
-        ----------
-        names : sequence of str
-            Real variable names, length ``k``.
-
-        Returns
-        -------
-        numpy.ndarray
-            Shape ``(n_instances, k)``, float, at :attr:`time`.
-        """
-        self._require_step()
-        refs = self._refs(names)
-        return np.array([self._observer.last_real_values(i, refs) for i in self._index], float)
+        """Current Real values ``(n_instances, len(names))``, float, at :attr:`time` (last-value
+        observer)."""
+        return self._last(names, self._observer.last_real_values, float)
 
     def get_integer(self, names: Sequence[str]) -> np.ndarray:
-        """Current Integer values of every instance (last-value observer).
+        """Current Integer values ``(n_instances, len(names))``, int64, at :attr:`time`
+        (last-value observer)."""
+        return self._last(names, self._observer.last_integer_values, np.int64)
 
-        Parameters
-        ----------
-        names : sequence of str
-            Integer variable names, length ``k``.
-
-        Returns
-        -------
-        numpy.ndarray
-            Shape ``(n_instances, k)``, int64, at :attr:`time`.
-        """
+    def _last(self, names: Sequence[str], read: Any, dtype: Any) -> np.ndarray:
         self._require_step()
         refs = self._refs(names)
-        return np.array(
-            [self._observer.last_integer_values(i, refs) for i in self._index], np.int64
-        )
+        return np.array([read(i, refs) for i in self._index], dtype)
 
     def recorded(self, names: Sequence[str], from_step: int = 0, count: int | None = None):
         """Recorded values from the time-series observer, including step 0 (``t = 0``).
