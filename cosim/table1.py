@@ -27,6 +27,7 @@ import json
 import os
 import sys
 import time
+from collections.abc import Iterator
 from concurrent.futures import ProcessPoolExecutor, as_completed
 from pathlib import Path
 from typing import Any
@@ -84,19 +85,21 @@ def run_table(seeds: list[int], counts: list[int], models: list[str], jobs: int 
                 f"guidance.mode={MODES[mode]}", f"run.seed={s}",
                 "record.enabled=false"]  # fmt: skip
 
-    started = time.perf_counter()
-    if jobs <= 1:
-        for done, case in enumerate(cases, 1):
-            out.append(_row(case, _one(str(scenario), task(case))))
-            if progress:
-                progress(done, len(cases), time.perf_counter() - started)
-    else:
+    def finished() -> Iterator[tuple[tuple[str, int, str, int], dict[str, Any]]]:
+        if jobs <= 1:
+            for case in cases:
+                yield case, _one(str(scenario), task(case))
+            return
         with ProcessPoolExecutor(max_workers=jobs) as pool:
             futures = {pool.submit(_one, str(scenario), task(c)): c for c in cases}
-            for done, fut in enumerate(as_completed(futures), 1):
-                out.append(_row(futures[fut], fut.result()))
-                if progress:
-                    progress(done, len(cases), time.perf_counter() - started)
+            for fut in as_completed(futures):
+                yield futures[fut], fut.result()
+
+    started = time.perf_counter()
+    for done, (case, metrics) in enumerate(finished(), 1):
+        out.append(_row(case, metrics))
+        if progress:
+            progress(done, len(cases), time.perf_counter() - started)
     out.sort(key=lambda r: (r["model"], r["count"], r["mode"], r["seed"]))
     return out
 
