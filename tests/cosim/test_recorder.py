@@ -3,7 +3,6 @@
 
 from __future__ import annotations
 
-import io
 import json
 import math
 from pathlib import Path
@@ -16,10 +15,7 @@ from foxglove_schemas_protobuf.Log_pb2 import Log
 from foxglove_schemas_protobuf.Point3_pb2 import Point3
 from foxglove_schemas_protobuf.SceneEntity_pb2 import SceneEntity
 from mcap.decoder import DecoderFactory as McapDecoderFactory
-from mcap.exceptions import EndOfFile, RecordLengthLimitExceeded
 from mcap.reader import make_reader
-from mcap.records import Chunk, Message
-from mcap.stream_reader import StreamReader
 from mcap.writer import CompressionType
 from mcap_protobuf.decoder import DecoderFactory
 
@@ -32,6 +28,7 @@ from cosim.recorder import (
     layout_path,
     write_layout,
 )
+from tests.cosim.mcap_scan import chunks_in
 
 S = 1_000_000_000  # ns per second
 ORIGIN_LLA = (43.6, 1.44, 150.0)
@@ -105,31 +102,6 @@ def _read(path: Path):
             for d in reader.iter_decoded_messages(log_time_order=False)
         ]
     return summary, metadata, attachments, rows
-
-
-def _chunks_in(data: bytes) -> tuple[list[Chunk], list[Message]]:
-    """Chunk and message records of a (possibly truncated) MCAP byte string, by linear scan.
-
-    An unfinished file ends inside or after the last complete record (EndOfFile), or with the
-    chunk being written: the SDK's writer streams a chunk's compressed data to the file behind
-    a placeholder length (2**64 - 1) that it fills in when the chunk is closed.
-    """
-    chunks, messages = [], []
-    reader = StreamReader(io.BytesIO(data), skip_magic=False, emit_chunks=True)
-    try:
-        for record in reader.records:
-            if isinstance(record, Chunk):
-                chunks.append(record)
-    except (EndOfFile, RecordLengthLimitExceeded):
-        pass
-    reader = StreamReader(io.BytesIO(data), skip_magic=False)
-    try:
-        for record in reader.records:
-            if isinstance(record, Message):
-                messages.append(record)
-    except (EndOfFile, RecordLengthLimitExceeded):
-        pass
-    return chunks, messages
 
 
 # --------------------------------------------------------------------------- recorder
@@ -437,14 +409,14 @@ def test_chunks_bounded_by_simulated_time_and_readable_before_close(tmp_path):
         rec.write_json("/chute_00/truth", "cosim.Truth", TRUTH_SCHEMA, {"z": float(k)}, last)
 
     # what a hard kill would leave now: every chunk older than chunk_sim_ns is on disk
-    chunks, messages = _chunks_in(rec.partial_path.read_bytes())
+    chunks, messages = chunks_in(rec.partial_path.read_bytes())
     assert len(chunks) >= 4
     assert all(c.message_end_time - c.message_start_time <= chunk_sim_ns for c in chunks)
     assert max(m.log_time for m in messages) >= last - chunk_sim_ns - step
     assert [m.log_time for m in messages] == [k * step for k in range(len(messages))]
 
     rec.flush()  # forced: now everything written so far is readable
-    chunks, messages = _chunks_in(rec.partial_path.read_bytes())
+    chunks, messages = chunks_in(rec.partial_path.read_bytes())
     assert len(messages) == 51
     rec.close()
 
@@ -460,7 +432,7 @@ def test_chunks_bounded_by_size(tmp_path):
         for k in range(200):
             rec.write_json("/x", "cosim.X", {}, {"payload": "y" * 100, "k": k}, k)
         # chunks closed by size are on disk at once (what a hard kill would leave)
-        on_disk, messages = _chunks_in(rec.partial_path.read_bytes())
+        on_disk, messages = chunks_in(rec.partial_path.read_bytes())
         assert len(on_disk) >= 10
         assert len(messages) >= 200 - 2048 // 100
     summary = _read(rec.path)[0]
@@ -482,9 +454,9 @@ def test_sdk_writer_behaviour_the_recorder_relies_on(tmp_path):
     channel = _create_channel(ctx, "/x", schema, "json")
     assert channel.id() not in foxglove.channel._channels_by_id
     channel.log(b"{}", 7)
-    assert _chunks_in(path.read_bytes())[0] == []  # still open
+    assert chunks_in(path.read_bytes())[0] == []  # still open
     writer.flush()
-    chunks, messages = _chunks_in(path.read_bytes())
+    chunks, messages = chunks_in(path.read_bytes())
     assert len(chunks) == 1 and chunks[0].message_start_time == 7
     assert [(m.log_time, m.publish_time) for m in messages] == [(7, 7)]
     size = path.stat().st_size
@@ -494,7 +466,7 @@ def test_sdk_writer_behaviour_the_recorder_relies_on(tmp_path):
     writer.write_metadata("m", {"k": "v"})
     channel.log(b"{}", 9)
     writer.attach(log_time=9, create_time=0, name="a", media_type="text/plain", data=b"")
-    assert [c.message_start_time for c in _chunks_in(path.read_bytes())[0]] == [7, 8, 9]
+    assert [c.message_start_time for c in chunks_in(path.read_bytes())[0]] == [7, 8, 9]
     writer.close()
     other_writer.close()
     channel.close()

@@ -24,6 +24,7 @@ from cosim import recording
 from cosim.master import Master, Plant, run
 from cosim.recording import LogObserver, RecordingError
 from cosim.scenario import Scenario, load_scenario
+from tests.cosim.mcap_scan import messages_on_disk
 
 pytestmark = pytest.mark.slow
 
@@ -102,16 +103,22 @@ def test_writer_process_is_joined(tmp_path):
     assert meta["cosim.recording"]["status"] == "complete"
 
 
+#: messages that must be on disk in the ``.partial`` (in closed chunks) before a test stops the run
+ON_DISK = 200
+
+
 def _start_run(out: Path, **popen) -> subprocess.Popen:
+    """Start a long run and return once ``ON_DISK`` messages of it can be read from its partial
+    log: a condition the test observes, not a delay, so a busy machine only makes it wait."""
     proc = subprocess.Popen(
         [sys.executable, "-m", "cosim.cli", "run", *LONG, "--out", str(out)],
         cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, **popen,
     )  # fmt: skip
     partial = out.with_name(out.name + ".partial")
-    deadline = time.monotonic() + 120
-    while not partial.exists() and time.monotonic() < deadline and proc.poll() is None:
+    deadline = time.monotonic() + 300
+    while messages_on_disk(partial) < ON_DISK and proc.poll() is None:
+        assert time.monotonic() < deadline, "the run wrote too little in 300 s"
         time.sleep(0.05)
-    time.sleep(1.0)  # let it record some steps
     assert proc.poll() is None, proc.communicate()
     return proc
 
@@ -145,7 +152,7 @@ def test_hard_kill_of_the_run_leaves_a_log_the_child_finished(tmp_path):
     meta, count = _read(out)
     assert meta["cosim.recording"]["status"] == "aborted"
     assert "ended without ending the log" in meta["cosim.recording"]["reason"]
-    assert count > 100
+    assert count >= ON_DISK  # what was on disk before the kill is kept
 
 
 def test_ctrl_c_to_the_process_group_is_left_to_the_run(tmp_path):
@@ -160,7 +167,7 @@ def test_ctrl_c_to_the_process_group_is_left_to_the_run(tmp_path):
     meta, count = _read(out)
     assert meta["cosim.recording"]["status"] == "aborted"
     assert "interrupted by the user" in meta["cosim.recording"]["reason"]
-    assert count > 100
+    assert count >= ON_DISK
 
 
 class NanAfter:
