@@ -10,6 +10,7 @@ from __future__ import annotations
 import argparse
 import sys
 from collections.abc import Sequence
+from pathlib import Path
 
 from . import __version__
 
@@ -18,6 +19,12 @@ EXIT_BAD_INPUT = 2
 EXIT_PLANT_FAILURE = 3
 EXIT_COLLISION = 4
 EXIT_RECORDING = 5
+EXIT_INTERRUPTED = 130
+
+
+def user_path(text: str) -> Path:
+    """A path given by the user: ``~`` expanded."""
+    return Path(text).expanduser()
 
 
 def _cmd_build(args: argparse.Namespace) -> int:
@@ -59,10 +66,24 @@ def _cmd_validate(args: argparse.Namespace) -> int:
     return EXIT_OK
 
 
-def _print_summary(result, stream=sys.stdout) -> None:
+#: the exit code of each run status; a collision is 4 only with --fail-on-collision
+STATUS_EXIT = {"ok": EXIT_OK, "plant_failure": EXIT_PLANT_FAILURE, "interrupted": EXIT_INTERRUPTED}
+
+
+def run_outcome(result, fail_on_collision: bool) -> tuple[str, int]:
+    """The status shown for a run and the exit code the CLI returns for it, decided together."""
+    if result.status == "ok" and fail_on_collision and result.collided:
+        return f"collision ({result.metrics['collisions']}; exit {EXIT_COLLISION})", EXIT_COLLISION
+    code = STATUS_EXIT[result.status]
+    shown = result.status.replace("_", " ")
+    return (shown if code == EXIT_OK else f"{shown} (exit {code})"), code
+
+
+def _print_summary(result, status: str, stream=None) -> None:
+    stream = stream or sys.stdout
     m = result.metrics
     rows = [
-        ("status", result.status),
+        ("status", status),
         ("agents landed", f"{m['landed']} / {m['agents']}"),
         ("simulated", f"{m['sim_s']:g} s in {m['steps']} steps"),
         ("wall time", f"{m['wall_s']:.2f} s"),
@@ -82,19 +103,38 @@ def _print_summary(result, stream=sys.stdout) -> None:
         print(f"  {k:<{width}}  {v}", file=stream)
 
 
+def _build_plant(scenario, quiet: bool) -> None:
+    """Build a built-in plant FMU that is missing or stale, saying so first (a first run
+    compiles for a few seconds, which would otherwise look like a hang)."""
+    from .build import MODELS, BuildError, ensure_fmu, is_stale
+
+    model = scenario.plant.model
+    if scenario.plant.fmu is not None or not is_stale(model):
+        return
+    if not quiet:
+        print(f"cosim: building the {model} plant FMU {MODELS[model]}.fmu from plant/ "
+              "(once; takes a few seconds) ...", file=sys.stderr, flush=True)  # fmt: skip
+    try:
+        ensure_fmu(model)
+    except BuildError as err:
+        raise PlantBuildError(str(err)) from None
+
+
+class PlantBuildError(RuntimeError):
+    """A built-in plant FMU could not be built (exit 3)."""
+
+
 def _cmd_run(args: argparse.Namespace) -> int:
     import json
     import signal
-    from pathlib import Path
-
-    from .master import run
-    from .recording import ProgressObserver
-
-    scenario = _load(args)
-    observers = [] if args.quiet else [ProgressObserver()]
-
     import threading
 
+    from .master import run
+    from .progress import ProgressObserver
+
+    scenario = _load(args)
+    _build_plant(scenario, args.quiet)
+    observers = [] if args.quiet else [ProgressObserver()]
     stop = threading.Event()
 
     def on_signal(signum, frame):  # Ctrl-C and SIGTERM: stop between two steps, finish the log
@@ -109,31 +149,28 @@ def _cmd_run(args: argparse.Namespace) -> int:
             stop=stop,
             observers=observers,
             record=False if args.no_record else None,
-            log_path=Path(args.out).resolve() if args.out else None,
-            scenario_text=Path(args.scenario).read_text(),
+            log_path=user_path(args.out).resolve() if args.out else None,
+            scenario_text=user_path(args.scenario).read_text(),
         )
     finally:
         for sig, handler in previous.items():
             signal.signal(sig, handler)
+    status, code = run_outcome(result, args.fail_on_collision)
     if args.metrics:
-        path = Path(args.metrics)
+        path = user_path(args.metrics)
         path.parent.mkdir(parents=True, exist_ok=True)
-        path.write_text(
-            json.dumps({**result.metrics, "status": result.status, "error": result.error}, indent=2)
-            + "\n"
-        )
+        path.write_text(json.dumps({**result.metrics, "status": result.status,
+                                    "error": result.error, "exit_code": code}, indent=2)
+                        + "\n")  # fmt: skip
     if not args.quiet:
-        _print_summary(result)
+        _print_summary(result, status)
     if result.status == "plant_failure":
         print(f"cosim run: plant failure: {result.error}", file=sys.stderr)
-        return EXIT_PLANT_FAILURE
-    if result.status == "interrupted":
+    elif result.status == "interrupted":
         print("cosim run: interrupted; the log is finished", file=sys.stderr)
-        return 130
-    if args.fail_on_collision and result.collided:
+    elif code == EXIT_COLLISION:
         print(f"cosim run: {result.metrics['collisions']} collision(s)", file=sys.stderr)
-        return EXIT_COLLISION
-    return EXIT_OK
+    return code
 
 
 def _cmd_inspect(args: argparse.Namespace) -> int:
@@ -227,6 +264,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     args = parser.parse_args(argv)
     from .contract import ContractError
     from .fmu import FmuLoadError
+    from .inspection import LogReadError
     from .recording import RecordingError
     from .scenario import ScenarioError
 
@@ -237,11 +275,16 @@ def main(argv: Sequence[str] | None = None) -> int:
             raise
         print(err.report(), file=sys.stderr)
         return EXIT_BAD_INPUT
-    except (ContractError, FmuLoadError) as err:
+    except (ContractError, FmuLoadError, LogReadError) as err:
         if args.debug:
             raise
         print(f"cosim {args.command}: {err}", file=sys.stderr)
         return EXIT_BAD_INPUT
+    except PlantBuildError as err:
+        if args.debug:
+            raise
+        print(f"cosim {args.command}: {err}", file=sys.stderr)
+        return EXIT_PLANT_FAILURE
     except RecordingError as err:
         if args.debug:
             raise
@@ -249,7 +292,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         return EXIT_RECORDING
     except KeyboardInterrupt:
         print("interrupted", file=sys.stderr)
-        return 130
+        return EXIT_INTERRUPTED
 
 
 if __name__ == "__main__":  # pragma: no cover

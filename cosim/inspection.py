@@ -8,7 +8,7 @@ from pathlib import Path
 from .contract import check_contract
 from .fmu import FmuFile, FmuInstance
 
-__all__ = ["inspect_fmu", "summarize_log"]
+__all__ = ["inspect_fmu", "summarize_log", "LogReadError"]
 
 
 def inspect_fmu(path: str | Path, mapping: dict[str, str] | None = None,
@@ -54,47 +54,98 @@ def inspect_fmu(path: str | Path, mapping: dict[str, str] | None = None,
         f.close()
 
 
+class LogReadError(ValueError):
+    """A file that ``cosim summary`` cannot read as a cosim log (missing, unfinished, corrupt)."""
+
+
+#: the final figures of /swarm/metrics, in the order shown, with their units
+_FINAL = (("landed", ""), ("centroid_error_m", "m"), ("rms_to_target_m", "m"),
+          ("min_separation_m", "m"), ("collisions", ""), ("near_misses", ""))  # fmt: skip
+
+
 def summarize_log(path: str | Path) -> str:
-    """Channels, message counts, time range, metadata and final metrics of a cosim log."""
+    """What a cosim log holds: time range, run and recording metadata, every topic (the
+    per-agent ones grouped by signal) with its message count, and the final swarm figures.
+
+    Raises
+    ------
+    LogReadError
+        The file is missing, a directory, still ``.partial``, empty, or not a readable MCAP.
+    """
     from mcap.reader import make_reader
 
-    path = Path(path)
-    with path.open("rb") as stream:
-        reader = make_reader(stream)
-        summary = reader.get_summary()
-        stats = summary.statistics if summary else None
-        lines = [f"{path}"]
-        if stats:
-            lines.append(
-                f"  {stats.message_count} messages, {stats.channel_count} channels, "
-                f"t = {stats.message_start_time / 1e9:g} .. {stats.message_end_time / 1e9:g} s"
-            )
-        run_meta, rec_meta = {}, {}
-        for m in reader.iter_metadata():
-            if m.name == "cosim.run":
-                run_meta = dict(m.metadata)
-            elif m.name == "cosim.recording":
-                rec_meta = dict(m.metadata)
-        if run_meta:
-            lines.append(
-                f"  run {run_meta.get('name')} seed {run_meta.get('seed')} "
-                f"(run index {run_meta.get('run_index')})"
-            )
-        if rec_meta:
-            lines.append(
-                f"  recording {rec_meta.get('status')}"
-                + (f": {rec_meta['reason']}" if rec_meta.get("reason") else "")
-            )
-        if summary:
-            counts = stats.channel_message_counts if stats else {}
-            topics = sorted((c.topic, counts.get(cid, 0)) for cid, c in summary.channels.items())
-            swarm = [t for t in topics if not t[0].startswith("/chute_")]
-            agents = {t[0].split("/")[1] for t in topics if t[0].startswith("/chute_")}
-            lines.append(f"  {len(agents)} agents; swarm topics:")
-            lines += [f"    {t:<24} {n}" for t, n in swarm]
-        last = None
-        for _, _, message in reader.iter_messages(topics=["/swarm/metrics"]):
-            last = message
-        if last is not None:
-            lines.append("  final: " + json.dumps(json.loads(last.data)))
+    path = Path(path).expanduser()
+    if not path.is_file():
+        raise LogReadError(f"{path}: no such file" + ("" if not path.exists() else
+                                                        " (it is a directory)"))  # fmt: skip
+    if path.name.endswith(".partial"):
+        raise LogReadError(
+            f"{path}: an unfinished log (the run is still writing it, or was killed before it "
+            "could finish it); a run finishes and renames it on every normal end, error or signal"
+        )
+    try:
+        with path.open("rb") as stream:
+            reader = make_reader(stream)
+            summary = reader.get_summary()
+            if summary is None or summary.statistics is None:
+                raise LogReadError(f"{path}: an MCAP file without a summary (not finished)")
+            meta = {m.name: dict(m.metadata) for m in reader.iter_metadata()}
+            last = None
+            if any(c.topic == "/swarm/metrics" for c in summary.channels.values()):
+                for _, _, message in reader.iter_messages(topics=["/swarm/metrics"]):
+                    last = message
+            attachments = [a.name for a in reader.iter_attachments()]
+    except LogReadError:
+        raise
+    except Exception as err:  # noqa: BLE001 - mcap, zstd and struct raise many kinds: one answer
+        if path.stat().st_size == 0:
+            raise LogReadError(f"{path}: an empty file, not an MCAP log") from None
+        reason = f"{type(err).__name__}: {err}".rstrip(": ")
+        raise LogReadError(f"{path}: not a readable MCAP log ({reason})") from None
+    stats = summary.statistics
+    lines = [f"{path}",
+             f"  {stats.message_count} messages on {stats.channel_count} channels, t = "
+             f"{stats.message_start_time / 1e9:g} .. {stats.message_end_time / 1e9:g} s"]
+    run_meta, rec_meta = meta.get("cosim.run", {}), meta.get("cosim.recording", {})
+    if run_meta:
+        lines.append(f"  run {run_meta.get('name')}, seed {run_meta.get('seed')}, "
+                     f"run index {run_meta.get('run_index')}")  # fmt: skip
+    if rec_meta:
+        lines.append(f"  recording {rec_meta.get('status')}"
+                     + (f": {rec_meta['reason']}" if rec_meta.get("reason") else ""))  # fmt: skip
+    versions = dict(meta.get("cosim.versions", {}))
+    fmu = {k: versions.pop(k) for k in ("fmu", "fmi_version", "fmu_generation_tool", "fmu_guid")
+           if k in versions}  # fmt: skip
+    if fmu:
+        lines.append(f"  plant {fmu.get('fmu')} (FMI {fmu.get('fmi_version')}, generated by "
+                     f"{fmu.get('fmu_generation_tool') or 'unknown'})")  # fmt: skip
+    if versions:
+        lines.append("  versions: " + ", ".join(f"{k} {v}" for k, v in sorted(versions.items())))
+    if attachments:
+        lines.append("  attachments: " + ", ".join(attachments))
+    counts = stats.channel_message_counts
+    per_signal: dict[str, list[int]] = {}
+    swarm: list[tuple[str, int]] = []
+    agents = set()
+    for cid, channel in summary.channels.items():
+        parts = channel.topic.split("/")
+        if channel.topic.startswith("/chute_") and len(parts) >= 3:
+            agents.add(parts[1])
+            per_signal.setdefault("/".join(parts[2:]), []).append(counts.get(cid, 0))
+        else:
+            swarm.append((channel.topic, counts.get(cid, 0)))
+    lines.append(f"  {len(agents)} agents; per-agent topics (/chute_XX/...: agents, messages):")
+    for signal, n in sorted(per_signal.items()):
+        lines.append(f"    {signal:<22} {len(n):>5} {sum(n):>9}")
+    lines.append("  swarm topics (messages):")
+    lines += [f"    {t:<22} {n:>15}" for t, n in sorted(swarm)]
+    if last is not None:
+        final = json.loads(last.data)
+        lines.append(f"  final (t = {last.log_time / 1e9:g} s):")
+        for key, unit in _FINAL:
+            if key in final:
+                value = final[key]
+                shown = "-" if value is None or (key == "min_separation_m" and value < 0) else (
+                    f"{value:.2f} {unit}" if isinstance(value, float) else f"{value}")
+                lines.append(f"    {key:<22} {shown:>15}")
     return "\n".join(lines)

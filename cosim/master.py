@@ -28,6 +28,7 @@ from .build import ensure_fmu
 from .contract import KIND_INPUTS, OUTPUTS, WIND_INPUTS, ContractError, check_contract
 from .environment import Events, Network, SensorFrame, Sensors, WindField
 from .fmu import FmuFile, PlantArray, PlantError
+from .landing import landing_errors
 from .randomness import fmu_seed, generator
 from .safety import Encounter, SafetyMonitor
 from .scenario import Scenario, ScenarioError, to_ns
@@ -453,17 +454,15 @@ class Master:
         s = self.scenario
         pos = self.truth[:, :3]
         landed = self.truth[:, 7] == 3
-        target = np.array(s.swarm.target_m)
-        group = pos[landed] if landed.any() else pos
-        centroid = group[:, :2].mean(axis=0)
+        centroid_error, rms = landing_errors(pos[:, :2], landed, np.array(s.swarm.target_m))
         return {
             "agents": self.n,
             "landed": int(landed.sum()),
             "steps": self.k,
             "sim_s": self.t_ns / NS,
             "wall_s": self.wall_s,
-            "centroid_error_m": float(np.linalg.norm(centroid - target)),
-            "rms_to_target_m": float(np.sqrt(np.mean(np.sum((pos[:, :2] - target) ** 2, axis=1)))),
+            "centroid_error_m": centroid_error,
+            "rms_to_target_m": rms,
             "min_separation_m": None
             if not np.isfinite(self.safety.min_separation_m)
             else float(self.safety.min_separation_m),

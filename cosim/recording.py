@@ -45,7 +45,6 @@ import multiprocessing.util
 import pickle
 import signal
 import sys
-import time
 import traceback
 from collections.abc import Sequence
 from dataclasses import dataclass
@@ -61,6 +60,7 @@ from foxglove_schemas_protobuf.SceneUpdate_pb2 import SceneUpdate
 
 from . import __version__
 from .contract import KIND_INPUTS
+from .landing import landing_errors
 from .recorder import Recorder, write_layout
 from .scene import (
     CENTROID_COLOR,
@@ -90,7 +90,6 @@ __all__ = [
     "LogObserver",
     "LogSetup",
     "LogWriter",
-    "ProgressObserver",
     "RecordingError",
     "StepRecord",
     "WriterProcess",
@@ -176,7 +175,7 @@ GUIDANCE_SCHEMA = {
 METRICS_SCHEMA = _object_schema(
     "cosim.SwarmMetrics",
     {"landed": "integer", "min_separation_m": "number", "collisions": "integer",
-     "near_misses": "integer"},
+     "near_misses": "integer", "centroid_error_m": "number", "rms_to_target_m": "number"},
 )  # fmt: skip
 
 
@@ -398,6 +397,7 @@ class LogWriter:
         )  # fmt: skip
         self.origin = setup.origin
         self.target = setup.target
+        self.target_xy = np.array(setup.target)
         self.command_fields = (*self.command_names, "wind_x", "wind_y", "wind_z")
         # the last trail_len positions of each agent (rows 0..N-1) and of the true centroid (N)
         self.trail = np.empty((n + 1, setup.trail_len, 3))
@@ -496,9 +496,12 @@ class LogWriter:
             )
         if "metrics" in self.groups:
             min_sep, collisions, near_misses = record.safety
+            landed = truth[:, 7] == 3
+            centroid_error, rms = landing_errors(pos[:, :2], landed, self.target_xy)
             rec.write_json("/swarm/metrics", "cosim.SwarmMetrics", METRICS_SCHEMA, {
-                "landed": int(np.count_nonzero(truth[:, 7] == 3)), "min_separation_m": min_sep,
-                "collisions": collisions, "near_misses": near_misses}, t)  # fmt: skip
+                "landed": int(np.count_nonzero(landed)), "min_separation_m": min_sep,
+                "collisions": collisions, "near_misses": near_misses,
+                "centroid_error_m": centroid_error, "rms_to_target_m": rms}, t)  # fmt: skip
         if "scene" in self.groups:
             track = self.trail[n, : self.trail_count]
             extra.append(
@@ -938,45 +941,3 @@ class WriterProcess:
             self.exitcode = self.process.exitcode
             self.process.close()
         self._result.close()
-
-
-class ProgressObserver:
-    """A progress line on stderr (at most every 0.25 s on a terminal, every 10 % otherwise)."""
-
-    def __init__(self, stream: Any = None):
-        self.stream = stream or sys.stderr
-        self.tty = hasattr(self.stream, "isatty") and self.stream.isatty()
-        self._last = 0.0
-        self._decile = -1
-
-    def start(self, master: Master) -> None:
-        self.master = master
-        self.end_ns = master.end_ns
-
-    def observe(self, view: StepView) -> None:
-        frac = min(1.0, view.t_ns / self.end_ns)
-        landed = int(np.sum(view.truth[:, 7] == 3))
-        n = len(view.truth)
-        now = time.perf_counter()
-        if self.tty:
-            if now - self._last < 0.25 and landed < n:
-                return
-            self._last = now
-            bar = "#" * int(30 * frac)
-            self.stream.write(f"\r[{bar:<30}] t = {view.t_ns / 1e9:7.1f} s  landed {landed}/{n}  "
-                              f"collisions {self.master.safety.collisions}")  # fmt: skip
-            self.stream.flush()
-        elif int(frac * 10) > self._decile:
-            self._decile = int(frac * 10)
-            self.stream.write(
-                f"t = {view.t_ns / 1e9:.0f} s ({100 * frac:.0f} %), landed {landed}/{n}\n"
-            )
-
-    def finish(self, result: RunResult) -> None:
-        if self.tty:
-            self.stream.write("\n")
-        else:  # the run may end early (every agent landed): say where it ended
-            m = result.metrics
-            self.stream.write(f"t = {m['sim_s']:.0f} s: {result.status}, landed "
-                              f"{m['landed']}/{m['agents']}\n")  # fmt: skip
-        self.stream.flush()

@@ -343,14 +343,17 @@ class Scenario(_Section):
         return to_ns(self.run.step_s)
 
     def fmu_file(self) -> Path | None:
+        """``plant.fmu`` with ``~`` expanded, relative to the scenario file's folder."""
         if self.plant.fmu is None:
             return None
-        path = Path(self.plant.fmu)
+        path = Path(self.plant.fmu).expanduser()
         return path if path.is_absolute() else (self.base_dir / path)
 
     def log_path(self) -> Path:
+        """``record.path`` with ``~`` expanded, relative to the working directory; by default
+        ``logs/<name>-<seed>.mcap``."""
         if self.record.path:
-            path = Path(self.record.path)
+            path = Path(self.record.path).expanduser()
             return path if path.is_absolute() else Path.cwd() / path
         return Path.cwd() / "logs" / f"{self.name}-{self.run.seed}.mcap"
 
@@ -495,21 +498,40 @@ def _check_rates(s: Scenario) -> list[str]:
     return problems
 
 
-def validate_data(data: dict[str, Any], base_dir: Path, stem: str, source: str) -> Scenario:
-    """Validate a TOML document; raise ScenarioError listing every problem."""
+def _attribute(problems: list[str], overrides: Sequence[str]) -> list[str]:
+    """Name the ``--set`` a problem comes from: a problem line starts with its key path, and a
+    key set on the command line (or a table above it) is the user's word, not the file's."""
+    keys = [(item.partition("=")[0].strip(), item) for item in overrides]
+    out = []
+    for problem in problems:
+        key = problem.split(" ", 1)[0].rstrip(":")
+        origin = next((item for k, item in reversed(keys)
+                       if key == k or key.startswith(k + ".")), None)  # fmt: skip
+        out.append(problem if origin is None else f"{problem} (from --set {origin})")
+    return out
+
+
+def validate_data(data: dict[str, Any], base_dir: Path, stem: str, source: str,
+                  overrides: Sequence[str] = ()) -> Scenario:  # fmt: skip
+    """Validate a TOML document; raise ScenarioError listing every problem.
+
+    overrides : the ``--set`` items already applied to ``data``; the problems they caused say so.
+    """
     try:
         scenario = Scenario.model_validate({**data, "base_dir": base_dir, "stem": stem})
     except ValidationError as err:
-        raise ScenarioError([_describe(e) for e in err.errors()], source) from None
+        problems = [_describe(e) for e in err.errors()]
+        raise ScenarioError(_attribute(problems, overrides), source) from None
     problems = _check_rates(scenario)
     if problems:
-        raise ScenarioError(problems, source)
+        raise ScenarioError(_attribute(problems, overrides), source)
     return scenario
 
 
 def load_scenario(path: str | Path, overrides: Iterable[str] = ()) -> Scenario:
-    """Read, override and validate a scenario file."""
-    path = Path(path)
+    """Read, override and validate a scenario file (``~`` in its path is expanded)."""
+    path = Path(path).expanduser()
+    overrides = list(overrides)
     if not path.is_file():
         raise ScenarioError([f"no such scenario file: {path}"], str(path))
     try:
@@ -519,4 +541,4 @@ def load_scenario(path: str | Path, overrides: Iterable[str] = ()) -> Scenario:
     except UnicodeDecodeError:
         raise ScenarioError(["not a text file"], str(path)) from None
     data = apply_overrides(data, overrides)
-    return validate_data(data, path.resolve().parent, path.stem, str(path))
+    return validate_data(data, path.resolve().parent, path.stem, str(path), overrides)
