@@ -55,14 +55,43 @@ def _load(args: argparse.Namespace):
 
 
 def _cmd_validate(args: argparse.Namespace) -> int:
+    from .contract import PHASES
+
     scenario = _load(args)
+    s = scenario
+    plant = s.plant.fmu or f"built-in {s.plant.model}"
+    lines = [
+        f"{args.scenario}: ok ({s.swarm.count} agents, {plant} plant, step {s.run.step_s:g} s, "
+        f"end {s.run.end_s:g} s, seed {s.run.seed})"
+    ]
+    if args.no_fmu:
+        lines.append("  the plant FMU was not opened (--no-fmu)")
+    else:  # what run checks before its first step, by the same code (Plant.check)
+        from .fmu import PlantError
+        from .master import Plant
+        from .scenario import ScenarioError
+
+        _build_plant(scenario, args.quiet)
+        try:
+            checked, truth = Plant.check(scenario)
+        except ScenarioError as err:  # [plant.parameters] names, release placement
+            raise ScenarioError(err.problems, args.scenario) from None
+        except PlantError as err:
+            if args.debug:
+                raise
+            print(f"cosim validate: the plant fails before the first step: {err}",
+                  file=sys.stderr)  # fmt: skip
+            return EXIT_BAD_INPUT
+        renamed = sum(1 for k, v in checked.names.items() if k != v)
+        how = [f"kind {checked.kind}"] + [f"{renamed} names through [plant.map]"] * bool(renamed)
+        how += ["phases through [plant.phase_values]"] * checked.phases.given
+        lines += [
+            f"  plant {checked.file.name}: fits the contract ({'; '.join(how)})",
+            f"  agent 0 initialized at its release point (z = {truth[2]:.1f} m), phase "
+            f"{int(truth[7])} ({PHASES[int(truth[7])].replace('_', ' ')})",
+        ]
     if not args.quiet:
-        s = scenario
-        kind = s.plant.fmu or f"built-in {s.plant.model}"
-        print(
-            f"{args.scenario}: ok ({s.swarm.count} agents, {kind} plant, step {s.run.step_s:g} s, "
-            f"end {s.run.end_s:g} s, seed {s.run.seed})"
-        )
+        print("\n".join(lines))
     return EXIT_OK
 
 
@@ -130,9 +159,12 @@ def _cmd_run(args: argparse.Namespace) -> int:
     import threading
 
     from .master import run
+    from .outputs import check_writable
     from .progress import ProgressObserver
 
     scenario = _load(args)
+    if args.metrics:
+        check_writable(user_path(args.metrics), "metrics file")
     _build_plant(scenario, args.quiet)
     observers = [] if args.quiet else [ProgressObserver()]
     stop = threading.Event()
@@ -176,13 +208,15 @@ def _cmd_run(args: argparse.Namespace) -> int:
 def _cmd_inspect(args: argparse.Namespace) -> int:
     from .inspection import inspect_fmu
 
-    mapping, kind = {}, None
+    mapping, kind, phase_values = {}, None, None
     if args.scenario:
         from .scenario import load_scenario
 
         s = load_scenario(args.scenario)
         mapping, kind = dict(s.plant.map), s.plant.kind
-    text, fits = inspect_fmu(args.fmu, mapping, kind)
+        if s.plant.phase_values is not None:
+            phase_values = s.plant.phase_values.model_dump()
+    text, fits = inspect_fmu(args.fmu, mapping, kind, phase_values)
     print(text)
     return EXIT_OK if fits else EXIT_BAD_INPUT
 
@@ -243,14 +277,34 @@ def make_parser() -> argparse.ArgumentParser:
     runp.add_argument("--quiet", action="store_true", help="no progress line, no summary")
     runp.set_defaults(func=_cmd_run)
 
-    val = sub.add_parser("validate", help="check a scenario without running it")
+    val = sub.add_parser(
+        "validate",
+        help="check a scenario without running it",
+        description="Check a scenario as run does before its first step: the file (keys, "
+        "types, ranges, rates), then the plant FMU (built-in: built if needed; plant.fmu: that "
+        "file) opened and checked against the contract with [plant.map], [plant] kind and "
+        "[plant.phase_values], the [plant.parameters] names, and agent 0 initialized at its "
+        "release point. Exit codes: 0 ok, 2 a problem (the message names it), 3 a built-in "
+        "FMU could not be built.",
+    )
     scenario_args(val)
     val.add_argument("--quiet", action="store_true")
+    val.add_argument("--no-fmu", action="store_true",
+                     help="check the scenario file only; do not open the plant FMU")  # fmt: skip
     val.set_defaults(func=_cmd_validate)
 
-    ins = sub.add_parser("inspect", help="list an FMU's variables and check the plant contract")
+    ins = sub.add_parser(
+        "inspect",
+        help="list an FMU's variables, check the plant contract, propose a [plant.map]",
+        description="List an FMU's variables, state the contract's frame and units, rank the "
+        "FMU's variables for every contract name (causality, type, unit, name and description "
+        "aliases) and print a ready-to-paste [plant.map] (and [plant.phase_values]) for the best "
+        "guess. Exit 0 when the FMU fits as it is (with --scenario: with that scenario's map), "
+        "2 otherwise.",
+    )
     ins.add_argument("fmu", help="FMU file")
-    ins.add_argument("--scenario", help="use this scenario's [plant.map] and [plant] kind")
+    ins.add_argument("--scenario", help="use this scenario's [plant.map], [plant] kind and "
+                     "[plant.phase_values]")  # fmt: skip
     ins.set_defaults(func=_cmd_inspect)
 
     summ = sub.add_parser("summary", help="summarize an MCAP log written by cosim run")
@@ -265,6 +319,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     from .contract import ContractError
     from .fmu import FmuLoadError
     from .inspection import LogReadError
+    from .outputs import OutputError
     from .recording import RecordingError
     from .scenario import ScenarioError
 
@@ -285,7 +340,7 @@ def main(argv: Sequence[str] | None = None) -> int:
             raise
         print(f"cosim {args.command}: {err}", file=sys.stderr)
         return EXIT_PLANT_FAILURE
-    except RecordingError as err:
+    except (RecordingError, OutputError) as err:
         if args.debug:
             raise
         print(f"cosim {args.command}: {err}", file=sys.stderr)

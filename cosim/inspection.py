@@ -5,15 +5,99 @@ from __future__ import annotations
 import json
 from pathlib import Path
 
-from .contract import check_contract
+from .contract import (
+    CONTRACT_FRAME,
+    OPTIONAL,
+    TERMS,
+    Candidate,
+    PhaseMap,
+    Proposal,
+    check_contract,
+    contract_names,
+    propose_map,
+    unit_of,
+)
 from .fmu import FmuFile, FmuInstance
 
 __all__ = ["inspect_fmu", "summarize_log", "LogReadError"]
 
 
+def _variable_lines(md) -> list[str]:
+    """The FMU's variables, one line each, with the description (shortened)."""
+    lines = [f"  {'name':<20} {'causality':<10} {'type':<8} {'unit':<6} {'start':<9} description"]
+    for v in md.modelVariables:
+        start = "" if v.start is None else str(v.start)
+        start = start if len(start) <= 9 else f"{float(start):.4g}"
+        text = " ".join((v.description or "").split())
+        text = text if len(text) <= 60 else text[:57] + "..."
+        lines.append(f"  {v.name:<20} {v.causality:<10} {v.type:<8} {unit_of(v):<6} {start:<9} "
+                     f"{text}".rstrip())  # fmt: skip
+    return lines
+
+
+def _shown(candidates: list[Candidate], chosen: str | None) -> list[Candidate]:
+    """The best three candidates worth showing (a positive score, with evidence from the name
+    or the description or a fitting unit), and the chosen one if it is not among them."""
+    shown = [c for c in candidates if c.score > 0 and (c.semantic > 0 or c.score >= 1)][:3]
+    if chosen and chosen not in {c.variable for c in shown}:
+        shown += [c for c in candidates if c.variable == chosen]
+    return shown
+
+
+def _candidate_lines(proposal: Proposal, names: list[str]) -> list[str]:
+    """Per contract name its ranked candidates with the reasons; '->' marks the proposal."""
+    lines = ["Candidates per contract name, best first (score: reasons; -> the proposal):"]
+    for name in names:
+        term = TERMS[name]
+        chosen = proposal.names.get(name)
+        head = f"  {name:<10} {term.causality:<9} {term.unit or 'Integer':<7} {term.meaning}"
+        if chosen == name and name not in proposal.fixed:
+            lines.append(f"{head} -> {name} (the contract name)")
+            continue
+        if name in proposal.fixed:
+            lines.append(f"{head} -> {chosen} (from [plant.map])")
+            continue
+        shown = _shown(proposal.candidates.get(name, []), chosen)
+        if not shown:
+            optional = name in OPTIONAL
+            lines.append(f"{head}: no candidate" + (" (optional)" if optional else ""))
+            continue
+        lines.append(head)
+        for c in shown:
+            mark = "->" if c.variable == chosen else "  "
+            lines.append(f"   {mark} {c.variable:<20} {c.score:5.1f}  {'; '.join(c.reasons)}")
+    return lines
+
+
+def _toml_block(proposal: Proposal, path: Path, phase_values: dict[str, int] | None,
+                kind_given: bool) -> list[str]:  # fmt: skip
+    """The ready-to-paste [plant.map] (and [plant.phase_values]) of the best guess."""
+    kind = proposal.kind or "?"
+    how = "as given" if kind_given else "from its command inputs"
+    lines = [f'# [plant] fmu = {json.dumps(str(path))}  (kind {kind}, {how})', "[plant.map]"]
+    lines += [f"{k} = {json.dumps(v)}" for k, v in proposal.mapping.items()]
+    lines += [f"# {n} = ?  (no candidate: map it by hand)" for n in proposal.missing]
+    if proposal.kind is None:
+        lines.append("# no command inputs recognized: map vx_cmd, vy_cmd (linear) or v_cmd, "
+                     "omega_cmd (unicycle) by hand")  # fmt: skip
+    values = phase_values or proposal.phase_values
+    if values:
+        source = (
+            "as in the scenario" if phase_values
+            else f"from the description of {proposal.names['phase']}"
+        )  # fmt: skip
+        lines += ["", f"[plant.phase_values]  # the FMU's value of each phase, {source}"]
+        lines += [f"{p} = {v}" for p, v in values.items()]
+    return lines
+
+
 def inspect_fmu(path: str | Path, mapping: dict[str, str] | None = None,
-                kind: str | None = None) -> tuple[str, bool]:  # fmt: skip
-    """A listing of the FMU's variables and the verdict on the contract; (text, fits)."""
+                kind: str | None = None, phase_values: dict[str, int] | None = None
+                ) -> tuple[str, bool]:  # fmt: skip
+    """A listing of the FMU's variables, the contract's frame and units, the ranked candidates
+    of every contract name, the verdict on the contract (with ``mapping``, ``kind`` and
+    ``phase_values`` as a scenario gives them) and a ready-to-paste best guess of
+    ``[plant.map]``; returns (text, fits)."""
     f = FmuFile(path)
     try:
         # load the shared library (and its FMI functions) as a run would, without instantiating
@@ -26,17 +110,15 @@ def inspect_fmu(path: str | Path, mapping: dict[str, str] | None = None,
             f"  canHandleVariableCommunicationStepSize={f.variable_step}  "
             f"canBeInstantiatedOnlyOncePerProcess={f.only_once_per_process}",
             "",
-            f"  {'name':<24} {'causality':<12} {'type':<9} {'unit':<7} start",
+            *_variable_lines(md),
+            "",
+            CONTRACT_FRAME,
+            "",
         ]
-        for v in md.modelVariables:
-            unit = (
-                getattr(v, "unit", None)
-                or (v.declaredType.unit if getattr(v, "declaredType", None) else "")
-                or ""
-            )
-            lines.append(f"  {v.name:<24} {v.causality:<12} {v.type:<9} {unit:<7} "
-                         f"{'' if v.start is None else v.start}")  # fmt: skip
-        report = check_contract(md, mapping, kind)
+        report = check_contract(md, mapping, kind, phase_values)
+        proposal = propose_map(md, kind=kind, fixed=mapping)
+        names = contract_names(proposal.kind)
+        lines += _candidate_lines(proposal, names)
         lines.append("")
         if report.fits:
             lines.append(f"fits the plant contract: kind {report.kind}")
@@ -45,10 +127,30 @@ def inspect_fmu(path: str | Path, mapping: dict[str, str] | None = None,
                 lines.append(
                     "  through [plant.map]: " + ", ".join(f"{k} = {v}" for k, v in renamed.items())
                 )
+            if phase_values:
+                lines.append("  phases: " + PhaseMap(phase_values).describe())
         else:
             lines.append("does NOT fit the plant contract:")
             lines += [f"  - {p}" for p in report.problems]
         lines += [f"  note: {n}" for n in report.notes]
+        given = {k: v for k, v in (mapping or {}).items() if k != v}
+        news = proposal.mapping != given or (proposal.phase_values and not phase_values)
+        if report.fits and not news:
+            same = "the best guess agrees with the scenario's [plant.map]"
+            lines.append(f"  {same}" if given else "  no [plant.map] needed: the contract's names")
+        elif proposal.mapping or proposal.phase_values or proposal.missing:
+            values = phase_values or proposal.phase_values
+            check = check_contract(md, proposal.mapping, proposal.kind, values)
+            verdict = (f"fits the plant contract: kind {check.kind}" if check.fits
+                       else "does NOT fit: " + "; ".join(check.problems))  # fmt: skip
+            lines += [
+                "",
+                "Best guess, ready to paste into the scenario (check it with `cosim validate`):",
+                "",
+                *_toml_block(proposal, f.path, phase_values, kind is not None),
+                "",
+                f"with this best guess the FMU {verdict}",
+            ]
         return "\n".join(lines), report.fits
     finally:
         f.close()

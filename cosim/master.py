@@ -25,7 +25,7 @@ import numpy as np
 from controllers.direct import DirectGuidance
 
 from .build import ensure_fmu
-from .contract import KIND_INPUTS, OUTPUTS, WIND_INPUTS, ContractError, check_contract
+from .contract import KIND_INPUTS, OUTPUTS, WIND_INPUTS, ContractError, PhaseMap, check_contract
 from .environment import Events, Network, SensorFrame, Sensors, WindField
 from .fmu import FmuFile, PlantArray, PlantError
 from .landing import landing_errors
@@ -105,38 +105,26 @@ def place_release(
 
 
 class Plant:
-    """The plant FMU of a scenario, instantiated once per agent, with the contract resolved."""
+    """The plant FMU of a scenario, instantiated once per agent, with the contract resolved.
+
+    Everything a run checks before its first step happens here, in one place that
+    ``cosim validate`` runs too (:meth:`check`): the FMU opened, the contract checked with
+    ``[plant.map]``, the kind and ``[plant.phase_values]``, the ``[plant.parameters]`` names,
+    the instances initialized. :meth:`truth` translates the FMU's phase values to the
+    contract's 0..3; a value outside the map is a :class:`PlantError`.
+    """
 
     def __init__(self, scenario: Scenario, release: np.ndarray, run_index: int = 0):
         builtin = scenario.plant.fmu is None
         path = ensure_fmu(scenario.plant.model) if builtin else scenario.fmu_file()
         self.file = FmuFile(path)
-        report = check_contract(
-            self.file.md,
-            scenario.plant.map,
-            kind=scenario.plant.model if builtin else scenario.plant.kind,
-        )
-        if not report.fits:
-            raise ContractError(report.problems, self.file.name)
-        self.kind = report.kind
-        self.builtin = builtin
-        names = report.names
-        self.has_heading = "heading" in names
-        self.has_wind = all(w in names for w in WIND_INPUTS)
-        self.output_names = [names[o] for o in OUTPUTS if o in names]
-        self.input_names = [names[i] for i in KIND_INPUTS[self.kind]]
-        if self.has_wind:
-            self.input_names += [names[w] for w in WIND_INPUTS]
-        extra = dict(scenario.plant.parameters)
-        unknown = [k for k in extra if k not in self.file.variables]
-        if unknown:
-            problems = []
-            for k in unknown:
-                close = difflib.get_close_matches(k, list(self.file.variables), n=3)
-                hint = f" (closest: {', '.join(close)})" if close else ""
-                problems.append(f"plant.parameters.{k}: {self.file.name} has no {k!r}{hint}")
+        try:
+            self._bind(scenario, builtin)
+        except BaseException:
             self.file.close()
-            raise ScenarioError(problems)
+            raise
+        names = self.names
+        extra = dict(scenario.plant.parameters)
         params = []
         for i, p in enumerate(release):
             values: dict[str, float | int | bool] = {names["x0"]: p[0], names["y0"]: p[1],
@@ -160,12 +148,69 @@ class Plant:
         self.n = len(release)
         self._inputs = np.zeros((self.n, len(self.input_names)))
 
+    def _bind(self, scenario: Scenario, builtin: bool) -> None:
+        """The contract names, the kind and the phase map from the FMU's model description and
+        the scenario; raises ContractError or ScenarioError listing what does not fit."""
+        plant = scenario.plant
+        phase_values = None if plant.phase_values is None else plant.phase_values.model_dump()
+        report = check_contract(self.file.md, plant.map,
+                                kind=plant.model if builtin else plant.kind,
+                                phase_values=phase_values)  # fmt: skip
+        if not report.fits:
+            raise ContractError(report.problems, self.file.name)
+        self.kind = report.kind
+        self.builtin = builtin
+        self.names = names = report.names
+        self.phases = PhaseMap(phase_values)
+        self.has_heading = "heading" in names
+        self.has_wind = all(w in names for w in WIND_INPUTS)
+        self.output_names = [names[o] for o in OUTPUTS if o in names]
+        self.input_names = [names[i] for i in KIND_INPUTS[self.kind]]
+        if self.has_wind:
+            self.input_names += [names[w] for w in WIND_INPUTS]
+        unknown = [k for k in plant.parameters if k not in self.file.variables]
+        if unknown:
+            problems = []
+            for k in unknown:
+                close = difflib.get_close_matches(k, list(self.file.variables), n=3)
+                hint = f" (closest: {', '.join(close)})" if close else ""
+                problems.append(f"plant.parameters.{k}: {self.file.name} has no {k!r}{hint}")
+            raise ScenarioError(problems)
+
+    @classmethod
+    def check(cls, scenario: Scenario, run_index: int = 0) -> tuple[Plant, np.ndarray]:
+        """What a run does before its first step, for agent 0 alone (``cosim validate``): the
+        release points placed, the plant built by the same code as a run's, agent 0
+        initialized at its release point and its outputs read once (the phase through the
+        phase map). Raises what the run would: ScenarioError, ContractError, FmuLoadError,
+        PlantError. Returns the (closed) plant and agent 0's truth row (8,)."""
+        release = place_release(scenario, generator(scenario.run.seed, run_index, "dispersion"))
+        plant = cls(scenario, release[:1], run_index)
+        try:
+            truth = plant.truth()
+        finally:
+            plant.close()
+        return plant, truth[0]
+
     def truth(self) -> np.ndarray:
-        """(N, 8) x y z vx vy vz heading phase (heading 0 for a plant without one)."""
+        """(N, 8) x y z vx vy vz heading phase (heading 0 for a plant without one; phase in
+        the contract's numbering 0..3)."""
         out = self.array.read()
-        if self.has_heading:
-            return out.copy()
-        return np.insert(out, 6, 0.0, axis=1)
+        truth = out.copy() if self.has_heading else np.insert(out, 6, 0.0, axis=1)
+        phase = self.phases.to_contract(truth[:, 7])
+        if np.isnan(phase).any():
+            self._unknown_phase(truth[:, 7], phase)
+        truth[:, 7] = phase
+        return truth
+
+    def _unknown_phase(self, values: np.ndarray, phase: np.ndarray) -> None:
+        bad = np.flatnonzero(np.isnan(phase))
+        i = int(bad[0])
+        others = f" ({len(bad)} agents alike)" if len(bad) > 1 else ""
+        raise PlantError(self.phases.unknown(values[i], self.names["phase"]) + others,
+                         agent=i, fmu=self.file.name, function=f"get {self.names['phase']}",
+                         time_s=self.array.t_s,
+                         last_log=self.array.instances[i].last_log())  # fmt: skip
 
     def set_inputs(self, commands: np.ndarray, wind: np.ndarray) -> None:
         self._inputs[:, :3] = commands
@@ -487,14 +532,29 @@ def run(scenario: Scenario, *, observers: list[Observer] | None = None, run_inde
     record : None = as ``[record] enabled`` says; log_path : overrides ``[record] path``;
     stop : a threading.Event; setting it ends the run cleanly between two steps.
     """
+    from .outputs import LogLock, check_writable
+    from .recorder import layout_path
     from .recording import LogObserver
 
     observers = list(observers or [])
+    lock = None
     if record if record is not None else scenario.record.enabled:
         path = log_path or scenario.log_path()
+        # the log claimed and every output checked before anything runs (OutputError)
+        lock = LogLock(path).acquire()
+        try:
+            check_writable(path, "log")
+            check_writable(layout_path(path), "layout")
+        except BaseException:
+            lock.release()
+            raise
         observers.insert(0, LogObserver(path, scenario_text=scenario_text))
-    master = Master(scenario, observers, run_index, stop=stop)
-    result = master.run()
+    try:
+        master = Master(scenario, observers, run_index, stop=stop)
+        result = master.run()
+    finally:
+        if lock is not None:
+            lock.release()
     for obs in observers:
         if isinstance(obs, LogObserver):
             result.log_path = obs.path

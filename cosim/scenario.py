@@ -107,6 +107,32 @@ class SwarmSection(_Section):
         return self
 
 
+FmiInteger = Annotated[int, Field(ge=-(2**31), lt=2**31)]
+
+
+class PhaseValues(_Section):
+    """``[plant.phase_values]``: the FMU's value of each contract phase (the keys are the
+    contract's phase names, cosim.contract.PHASES), for an FMU that does not number its phases
+    0..3. The master translates them; any other value at run time is a plant failure."""
+
+    free_fall: FmiInteger = Field(description="the FMU's value for phase 0, free fall")
+    opening: FmiInteger = Field(description="the FMU's value for phase 1, canopy opening")
+    open: FmiInteger = Field(description="the FMU's value for phase 2, open and steerable")
+    landed: FmiInteger = Field(description="the FMU's value for phase 3, landed")
+
+    @model_validator(mode="after")
+    def _distinct(self) -> PhaseValues:
+        values = self.model_dump()
+        shared = {v: [k for k, w in values.items() if w == v] for v in values.values()}
+        twice = [f"{', '.join(keys[:-1])} and {keys[-1]} share the value {v}"
+                 for v, keys in shared.items() if len(keys) > 1]  # fmt: skip
+        if twice:
+            raise ValueError(
+                f"duplicate values: {'; '.join(twice)} (each phase needs its own value)"
+            )
+        return self
+
+
 class PlantSection(_Section):
     model: Literal["linear", "unicycle"] = "unicycle"
     fmu: str | None = Field(None, description="path of a plant FMU; replaces the built-in model")
@@ -116,6 +142,16 @@ class PlantSection(_Section):
     step_s: Positive = Field(0.01, description="internal integration step of built-in plants")
     parameters: dict[str, float | int | bool] = Field(default_factory=dict)
     map: dict[str, str] = Field(default_factory=dict, description="contract name -> FMU name")
+    phase_values: PhaseValues | None = Field(
+        None, description="the FMU's value of each phase, when it does not number them 0..3"
+    )
+
+    @field_validator("phase_values")
+    @classmethod
+    def _phase_values_need_fmu(cls, value: Any, info: ValidationInfo) -> Any:
+        if value is not None and "fmu" in info.data and info.data["fmu"] is None:
+            raise ValueError("only for plant.fmu (the built-in plants number their phases 0..3)")
+        return value
 
 
 class WindSection(_Section):

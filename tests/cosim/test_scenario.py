@@ -96,5 +96,6 @@ def test_defaults_reproduce_the_report(tmp_path):
 
 
 def test_validate_ok(tmp_path, capsys):
-    assert main(["validate", "scenarios/quick.toml"]) == 0
+    # --no-fmu: the scenario file alone (validate opening the FMU: tests/cosim/test_plant_swap.py)
+    assert main(["validate", "--no-fmu", "scenarios/quick.toml"]) == 0
     assert "ok (3 agents" in capsys.readouterr().out

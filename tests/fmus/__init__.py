@@ -3,6 +3,8 @@
 
 * ``faulty``: FaultyChute, LinearChute plus injected faults (error, fatal, NaN, crash, hang).
 * ``renamed``: RenamedChute, LinearChute exposing the contract under other variable names.
+* ``vendor``: VendorChute, UnicycleChute as another tool's plant: its own names, units and
+  descriptions, and a flight mode numbered 10/20/30/40 (the plant swap as a new user does it).
 """
 
 from __future__ import annotations
@@ -23,6 +25,12 @@ TEST_FMUS: dict[str, tuple[str, str]] = {
     "renamed": (
         "RenamedChute",
         "Test FMU: LinearChute with the contract's variables under other names",
+    ),
+    "vendor": (
+        "VendorChute",
+        "Steerable parafoil, forward airspeed and turn-rate commands (test FMU: UnicycleChute "
+        "under another tool's names, flight mode 10 free fall / 20 inflating / 30 open / "
+        "40 on ground)",
     ),
 }
 
