@@ -220,10 +220,12 @@ def test_the_same_error_inline_raises_it_directly(tmp_path):
 
 
 def test_writer_that_cannot_open_the_log_fails_the_run(tmp_path):
+    """The master without run()'s early check of the outputs: the child's failure comes back."""
     (tmp_path / "file").write_text("not a folder")
     s = load_scenario(QUICK, ["run.end_s=30"])
+    log = LogObserver(tmp_path / "file" / "x.mcap", writer="process")
     with pytest.raises(RecordingError, match="failed in the writer process: FileExistsError"):
-        run(s, log_path=tmp_path / "file" / "x.mcap")
+        Master(s, [log]).run()
     assert multiprocessing.active_children() == []
 
 
@@ -310,4 +312,5 @@ def test_cli_reports_an_unwritable_log_with_exit_5(tmp_path, capsys):
                  "--set", "run.end_s=5"])  # fmt: skip
     err = capsys.readouterr().err
     assert code == 5
-    assert "recording" in err and "Traceback" not in err
+    assert f"log {blocker / 'x.mcap'}: cannot create its folder" in err
+    assert "Traceback" not in err
