@@ -24,6 +24,7 @@ Such a built-in folder then counts among the sources of the FMU.
 
 from __future__ import annotations
 
+import fcntl
 import hashlib
 import os
 import re
@@ -446,10 +447,6 @@ def build_model_fmu(
     path. Rebuilds only when the FMU is missing or older than one of its sources, unless
     ``force``. ``description`` goes into modelDescription.xml (default: names the folder).
     ``fmi_version="3.0"``: the FMI 3.0 variant, in ``<out_dir>/fmi3/`` instead of ``<out_dir>``."""
-    from fmpy import platform, platform_tuple, sharedLibraryExtension
-
-    from . import __version__
-
     root = (root or plant_dir()).absolute()
     model_dir = Path(model_dir).absolute()
     out_dir = _version_dir(Path(out_dir).absolute(), fmi_version)
@@ -461,6 +458,25 @@ def build_model_fmu(
     sources = _sources(model_dir, root, fmi_version)
     if not force and not _stale(target, sources):
         return target
+    out_dir.mkdir(parents=True, exist_ok=True)
+    # one build of a model at a time (concurrent runs or a process pool on a fresh clone would
+    # otherwise configure the same CMake folder at once); whoever waited finds it built
+    with open(out_dir / f".{identifier}.build.lock", "w") as lock:
+        fcntl.flock(lock, fcntl.LOCK_EX)
+        if not force and not _stale(target, sources):
+            return target
+        return _build_locked(model_dir, identifier, out_dir, target, sources, description, root,
+                             verbose, fmi_version)  # fmt: skip
+
+
+def _build_locked(model_dir: Path, identifier: str, out_dir: Path, target: Path,
+                  sources: list[Path], description: str, root: Path, verbose: bool,
+                  fmi_version: str) -> Path:  # fmt: skip
+    """The build itself, under the model's build lock."""
+    from fmpy import platform, platform_tuple, sharedLibraryExtension
+
+    from . import __version__
+
     variables = read_variable_table(model_dir, root)
     guid = _guid(identifier, variables, fmi_version)
     build_dir = out_dir / identifier

@@ -120,6 +120,14 @@ def _run(overrides):
 
 @pytest.mark.slow
 def test_self_error_below_gps_sigma_and_rising_as_gps_fails():
+    """Report Fig 7 on one run of the 9-agent scenario (seed 6): the per-axis standard
+    deviation of the fused own-position error, over the 9 agents and the steps after the
+    first 5, is below the GPS σ = 5/3 m with every fix (fusion beats the raw fix) and rises
+    strictly as the fix probability falls 1 -> 0.6 -> 0.2. These are the report's claims, not
+    sampling tolerances; measured 1.12, 1.45, 2.57 m: 33 % below the bound, then rising by
+    30 % and 77 %. The 1305 agent-steps per estimate are correlated from step to step, the
+    more so the rarer the fixes, so no standard error is claimed; for scale, 1305
+    independent samples would give the std a relative SE of 2 %."""
     stds = []
     for p in (1.0, 0.6, 0.2):
         rows, _ = _run([f"sensors.gps.probability={p}"])
@@ -131,6 +139,18 @@ def test_self_error_below_gps_sigma_and_rising_as_gps_fails():
 
 @pytest.mark.slow
 def test_error_on_others_after_consensus_no_larger_than_before():
+    """Report Fig 6 (§V-D, one run, agent 7): "after the WLS, the error in the localization is
+    reduced for all the agents". Here, for every agent, the RMS error of its estimates of the
+    others after the consensus is no larger than before it, on the same samples. The only
+    tolerance is rounding, 1e-12 relative: where the consensus leaves an agent's estimates
+    unchanged the two RMS agree to a few ulps (at this seed 1 - 1.7e-15; at seed 2, 1 + 9e-16).
+
+    The inequality is a property of this run, not a theorem: the fused estimate has the smaller
+    covariance, its realized error is smaller in expectation only. Over seeds 2-8 it holds at
+    2, 6 (this scenario's seed) and 8, and at 3, 4, 5, 7 one agent's RMS after exceeds its
+    before by 0.45 %, 0.71 %, 1.09 %, 0.17 % (the error pooled over all agents drops at every
+    seed tried, by 0.4-2.1 %). A change that moves the random streams can therefore fail this
+    test without a bug; check a few seeds before concluding either way."""
     rows, _ = _run([])
     n = rows[0][0].shape[0]
     for i in range(n):
@@ -146,11 +166,17 @@ def test_error_on_others_after_consensus_no_larger_than_before():
             continue
         rms_before = np.sqrt(np.mean(np.square(before)))
         rms_after = np.sqrt(np.mean(np.square(after)))
-        assert rms_after <= rms_before * 1.02, (i, rms_before, rms_after)
+        assert rms_after <= rms_before * (1 + 1e-12), (i, rms_before, rms_after)
 
 
 @pytest.mark.slow
 def test_gps_outage_grows_the_covariance_and_stays_within_3_sigma():
+    """Agent 2 without GPS for 20 s: its position σ grows at every step of the outage and
+    shrinks at the first fix, and its error stays inside the 3-sigma ellipsoid (NEES <=
+    chi2.ppf(0.9973, 3) = 14.16) at >= 19 of the 20 steps. A consistent filter is outside at
+    0.27 % of the steps: with independent steps 2 or more of 20 are outside with probability
+    1.4e-3; the steps of one outage are correlated, and with full correlation (all 20 or
+    none) the failure probability is 0.27 %. Measured: NEES at most 5.1."""
     rows, _ = _run(['events=[{at_s = 30.0, kind = "gps_outage", agents = [2], duration_s = 20.0}]'])
     # rows[k] is the step ending at t = k + 1 s; no fix at t = 30 .. 49 s
     sig = [np.sqrt(np.trace(r[2][2])) for r in rows]

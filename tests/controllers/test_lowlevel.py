@@ -1,6 +1,7 @@
-"""Low-level control (controllers.lowlevel): the weighted Voronoi centroid against closed forms
-(disc: Bessel integrals; rectangle: truncated normals; any polygon: the divergence theorem with
-Owen's T), far goals, the linear law's one-step safety, the vertical brake of eq. (9), and the
+"""Low-level control (controllers.lowlevel): the weighted Voronoi centroid against references
+independent of the code's divergence-theorem closed form (disc: Bessel integrals; rectangle:
+truncated normals; any convex polygon: nested adaptive quadrature of the area integrals), far
+goals, the linear law's one-step safety, the vertical brake of eq. (9), and the
 truncated ice-cream cone: it contains the closed-loop unicycle path, and after the pull-back it
 lies in the cell (report §III-D, §IV-F)."""
 
@@ -15,7 +16,7 @@ import shapely
 from hypothesis import assume, given, settings
 from hypothesis import strategies as st
 from scipy.integrate import quad
-from scipy.special import ive, ndtr, owens_t
+from scipy.special import ive
 from shapely.geometry import LineString, Point, Polygon, box
 from shapely.geometry.polygon import orient
 
@@ -70,42 +71,70 @@ def disc_reference(centre, radius, goal, sigma):
     return centre + (goal - centre) / d * (s / m)
 
 
-def truncated_normal_mean(lo, hi, g, sigma):
-    """Mean of N(g, σ²) truncated to [lo, hi], with 60 digits (mpmath; no tail underflow)."""
+def _normal_interval(lo, hi, g, sigma):
+    """(P, mean) of N(g, σ²) on [lo, hi], with 60 digits (mpmath; no tail underflow)."""
     with mpmath.workdps(60):
         a, b = mpmath.mpf(lo - g) / sigma, mpmath.mpf(hi - g) / sigma
         if a > 0:  # upper tail: Φ(b) - Φ(a) = Φ(-a) - Φ(-b), no cancellation
             den = mpmath.ncdf(-a) - mpmath.ncdf(-b)
         else:
             den = mpmath.ncdf(b) - mpmath.ncdf(a)
-        return float(g + sigma * (mpmath.npdf(a) - mpmath.npdf(b)) / den)
+        return float(den), float(g + sigma * (mpmath.npdf(a) - mpmath.npdf(b)) / den)
 
 
-def polygon_reference(poly, goal, sigma):
-    """Exact weighted centroid of a polygon (divergence theorem), and its probability mass.
+def truncated_normal_mean(lo, hi, g, sigma):
+    """Mean of N(g, σ²) truncated to [lo, hi], with 60 digits (mpmath; no tail underflow)."""
+    return _normal_interval(lo, hi, g, sigma)[1]
 
-    Mass: with F = -(q - g) exp(-|q - g|²/2σ²) / (2π |q - g|²), div F = the normal density and
-    the flux of F out of a small circle around g is -1, so M = [g in P] + ∮ F·n ds; on an edge at
-    signed distance d from g, spanning s0..s1 along it, the flux is
-    -sign(d) (T(|d|/σ, s1/|d|) - T(|d|/σ, s0/|d|)) with Owen's T.
-    Moment: ∫ (q - g) φ = -σ² ∮ φ n ds = -σ Σ n_e pdf(d/σ) (Φ(s1/σ) - Φ(s0/σ))."""
-    poly = orient(poly, 1.0)
-    v = np.asarray(poly.exterior.coords)
+
+def box_reference(cell, goal, sigma):
+    """Exact weighted centroid of an axis-aligned rectangle and its probability mass: the
+    Gaussian factorises, M = Px Py and C = (truncated-normal mean per axis)."""
+    minx, miny, maxx, maxy = cell.bounds
+    assert math.isclose(cell.area, (maxx - minx) * (maxy - miny), rel_tol=1e-12)
+    (px, cx), (py, cy) = (_normal_interval(minx, maxx, goal[0], sigma),
+                          _normal_interval(miny, maxy, goal[1], sigma))  # fmt: skip
+    return np.array([cx, cy]), px * py
+
+
+def quadrature_reference(cell, goal, sigma, epsrel=1e-10):
+    """Weighted centroid of a convex polygon by nested adaptive quadrature (scipy ``quad``) of
+    M = ∫∫ w, and the first moments: no divergence theorem, no Owen's T, nothing shared with
+    the code under test but the definition of eq. (8).
+
+    The integrals are taken in a frame (u, v) centred on the goal with u pointing to the point
+    of the cell nearest to it, at distance d, and the weight is scaled by exp(d²/2σ²):
+    w = exp(-(u - d)(u + d)/2σ²) exp(-v²/2σ²) <= 1, 1 at the nearest point, so nothing
+    underflows for a far goal and the boundary layer there (depth σ²/d) lies across the outer
+    variable, where ``quad`` resolves it. Outer: u over the cell with the vertices' u as
+    breakpoints; inner: v between the two edges the line u = const crosses, breakpoint v = 0.
+    The moments are taken about the corner (min u, min v) so their integrands are >= 0 and a
+    relative tolerance applies. Each integral is good to ``epsrel`` = 1e-10 (relative; ``quad``
+    reports no warning on these cells), so C is good to about 1e-10 times the cell's size."""
     g = np.asarray(goal, float)
-    mass = 1.0 if poly.contains(Point(g)) else 0.0
-    moment = np.zeros(2)
-    for a, b in zip(v[:-1], v[1:], strict=True):
-        t = (b - a) / np.linalg.norm(b - a)
-        n = np.array([t[1], -t[0]])  # outward for a counter-clockwise ring
-        d, s0, s1 = n @ (a - g), t @ (a - g), t @ (b - g)
-        if d != 0.0:
-            h = abs(d) / sigma
-            mass -= np.sign(d) * (owens_t(h, s1 / abs(d)) - owens_t(h, s0 / abs(d)))
-        pdf = math.exp(-0.5 * (d / sigma) ** 2) / math.sqrt(2 * math.pi)
-        moment -= n * sigma * pdf * (ndtr(s1 / sigma) - ndtr(s0 / sigma))
-    if mass <= 0.0:  # all digits lost
-        return np.full(2, np.nan), mass
-    return g + moment / mass, mass
+    near = shapely.get_coordinates(shapely.shortest_line(cell, Point(g)))[0]
+    d = float(np.hypot(*(near - g)))
+    e = (near - g) / d if d > 0.0 else np.array([1.0, 0.0])
+    frame = np.array([e, [-e[1], e[0]]])  # rows: the u and v axes
+    uv = (np.asarray(cell.exterior.coords) - g) @ frame.T
+    (lo_u, lo_v), hi_u = uv.min(axis=0), uv[:, 0].max()
+    tiny = 1e-9 * (hi_u - lo_u)  # an edge across u (|Δu| <= tiny) bounds no v-interval
+    edges = [(a, b) for a, b in zip(uv[:-1], uv[1:], strict=True) if abs(a[0] - b[0]) > tiny]
+    s2 = 2.0 * sigma * sigma
+
+    def inner(u, k):
+        vs = [a[1] + (u - a[0]) * (b[1] - a[1]) / (b[0] - a[0])
+              for a, b in edges if min(a[0], b[0]) - tiny <= u <= max(a[0], b[0]) + tiny]  # fmt: skip
+        lo, hi = min(vs), max(vs)
+        f = (lambda v: 1.0, lambda v: u - lo_u, lambda v: v - lo_v)[k]
+        val = quad(lambda v: f(v) * math.exp(-v * v / s2), lo, hi, epsabs=0.0, epsrel=epsrel,
+                   limit=200, points=[0.0] if lo < 0.0 < hi else None)[0]  # fmt: skip
+        return math.exp(-(u - d) * (u + d) / s2) * val
+
+    breaks = sorted(u for u in {*uv[:, 0], 0.0} if lo_u + tiny < u < hi_u - tiny) or None
+    m, mu, mv = (quad(inner, lo_u, hi_u, args=(k,), epsabs=0.0, epsrel=epsrel, limit=200,
+                      points=breaks)[0] for k in range(3))  # fmt: skip
+    return g + np.array([lo_u + mu / m, lo_v + mv / m]) @ frame
 
 
 # ---------------------------------------------------------------------------------------------
@@ -200,14 +229,18 @@ def test_centroid_rectangle_matches_truncated_normals(goal):
     goal=st.tuples(st.floats(-200, 200), st.floats(-200, 200)),
     sigma=st.floats(3.0, 100.0),
 )
-def test_centroid_polygon_matches_divergence_theorem(pts, goal, sigma):
+def test_centroid_polygon_matches_the_quadrature_reference(pts, goal, sigma):
+    """Any convex polygon, goals inside, on the boundary and outside (up to 300 m away, where
+    the mass underflows in linear space): the documented error target, rtol times the cell's
+    diagonal, holds at the default rtol = 1e-3 (the controller's) and at rtol = 1e-6, against
+    a reference good to about 1e-10 of the diagonal (quadrature_reference), i.e. 1e4 times
+    below the tighter bound. (Measured over 300 random cells: at most 3e-13.)"""
     cell = shapely.MultiPoint(pts).convex_hull
     assume(isinstance(cell, Polygon) and cell.area > 1.0)
-    assume(cell.exterior.distance(Point(goal)) > 1e-6)  # the reference needs g off the boundary
-    ref, mass = polygon_reference(cell, goal, sigma)
-    assume(mass > 1e-6)  # Owen's T differences lose their digits for a tiny mass
-    c = weighted_centroid(cell, goal, sigma)
-    assert np.linalg.norm(c - ref) / cell_size(cell) < 1e-3
+    ref = quadrature_reference(cell, goal, sigma)
+    for rtol in (1e-3, 1e-6):
+        c = weighted_centroid(cell, goal, sigma, rtol=rtol)
+        assert np.linalg.norm(c - ref) / cell_size(cell) < rtol
 
 
 @pytest.mark.parametrize("angle", [0.0, 0.3, 1.2, 2.5, -2.0])
@@ -290,20 +323,21 @@ def _combine(parts):
 )
 def test_closed_form_non_convex_holes_and_parts(goal):
     """The divergence theorem holds for any polygon: an L, a square with a square hole, two
-    squares apart, against the exact references of their convex pieces."""
+    squares apart, against the exact (60-digit truncated-normal) references of the rectangles
+    they are made of; 1e-9 of the diagonal is the closed form's rounding, not its rtol."""
     sigma = 12.0
     ell = Polygon([(0, 0), (40, 0), (40, 10), (10, 10), (10, 40), (0, 40)])
-    ref = _combine([(1, polygon_reference(box(0, 0, 40, 10), goal, sigma)),
-                    (1, polygon_reference(box(0, 10, 10, 40), goal, sigma))])  # fmt: skip
+    ref = _combine([(1, box_reference(box(0, 0, 40, 10), goal, sigma)),
+                    (1, box_reference(box(0, 10, 10, 40), goal, sigma))])  # fmt: skip
     assert np.linalg.norm(weighted_centroid(ell, goal, sigma) - ref) < 1e-9 * cell_size(ell)
     holed = box(-20, -20, 40, 40).difference(box(0, 0, 10, 10))
-    ref = _combine([(1, polygon_reference(box(-20, -20, 40, 40), goal, sigma)),
-                    (-1, polygon_reference(box(0, 0, 10, 10), goal, sigma))])  # fmt: skip
+    ref = _combine([(1, box_reference(box(-20, -20, 40, 40), goal, sigma)),
+                    (-1, box_reference(box(0, 0, 10, 10), goal, sigma))])  # fmt: skip
     assert np.linalg.norm(weighted_centroid(holed, goal, sigma) - ref) < 1e-9 * cell_size(holed)
     parts = shapely.MultiPolygon(
         [box(0, 0, 10, 10), box(20, 0, 30, 10), orient(box(0, 20, 5, 30), -1.0)]
     )
-    ref = _combine([(1, polygon_reference(p, goal, sigma)) for p in parts.geoms])
+    ref = _combine([(1, box_reference(p, goal, sigma)) for p in parts.geoms])
     assert np.linalg.norm(weighted_centroid(parts, goal, sigma) - ref) < 1e-9 * cell_size(parts)
     for cell in (ell, holed, parts):
         assert _closed(cell, goal, sigma) is not None

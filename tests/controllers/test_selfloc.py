@@ -38,6 +38,7 @@ from controllers.selfloc import (
 )
 from cosim.build import ensure_fmu
 from cosim.fmu import FmuFile, PlantArray
+from tests.stats import Z, binomial_se
 
 OUTPUTS = ["x", "y", "z", "vx", "vy", "vz", "heading", "phase"]
 INPUTS = {
@@ -166,15 +167,25 @@ def test_filter_is_consistent_against_the_plant(kind, gps_prob):
 
     Criterion, exactly:
     1. per step: the run-averaged NEES ε̄_k = (1/M) Σ_m ε_mk lies inside
-       [chi2.ppf(0.025, M n) / M, chi2.ppf(0.975, M n) / M] at >= 90 % of the steps k = 1..T;
+       [chi2.ppf(0.025, M n) / M, chi2.ppf(0.975, M n) / M] at >= 90 % of the steps k = 1..T
+       (the issue's criterion; a consistent filter is inside at 95 % of the steps on average,
+       the margin to 90 % allows for the spread of that fraction, wider than a binomial's
+       because ε̄_k is correlated from step to step);
     2. time-and-run average: ε̄ = (1/(M T)) Σ_k Σ_m ε_mk lies inside n ± t_0.975(M−1) s / √M,
        s = the sample standard deviation over the M (independent) runs of each run's time
-       average. (chi2(M T n) bounds would assume M·T independent samples; the NEES of one run
-       is correlated from step to step, so they are too narrow and not used);
+       average (the issue's criterion: a 95 % interval, so a consistent filter fails it at 5 %
+       of the seeds). (chi2(M T n) bounds would assume M·T independent samples; the NEES of
+       one run is correlated from step to step, so they are too narrow and not used);
     3. NIS: the average GPS NIS over all updates lies inside the two-sided 99 % chi-square
        bounds of its count times 3 dof (the innovations of a consistent filter are white, so
        here the chi-square bounds are valid; 99 % because this check comes on top of the
-       issue's), and the same for the compass (1 dof, unicycle).
+       issue's), and the same for the compass (1 dof, unicycle);
+    4. the number of GPS updates: all M T at probability 1, within Z = 5 binomial standard
+       errors (0.0125 M T) of half of them at 0.5.
+
+    Measured at these seeds (margin to the bound): 1. 92-95.5 % of the steps inside;
+    2. |ε̄ - n| is 0.03 of a 0.034-0.039 half-width (unicycle at probability 1: 0.034 of
+    0.037, the closest); 3. the GPS NIS mean 2.990-2.999 inside about [2.96, 3.04].
     """
     runs, steps = 200, 200
     r = monte_carlo(kind, runs, steps, gps_prob, seed=101 if gps_prob == 1.0 else 102)
@@ -189,7 +200,8 @@ def test_filter_is_consistent_against_the_plant(kind, gps_prob):
     assert abs(grand - r.n) <= half, (grand, r.n, half)
 
     nis = r.gps_nis[np.isfinite(r.gps_nis)]
-    assert len(nis) == pytest.approx(gps_prob * runs * steps, rel=0.05)
+    updates = runs * steps
+    assert abs(len(nis) / updates - gps_prob) <= Z * binomial_se(gps_prob, updates), len(nis)
     c = len(nis)
     assert chi2.ppf(0.005, 3 * c) / c <= nis.mean() <= chi2.ppf(0.995, 3 * c) / c, nis.mean()
     if kind == "unicycle":
@@ -215,7 +227,17 @@ def test_no_spike_at_the_opening(kind, known_deploy):
     opening step with the open sink rate, code notes §4 bug 6) is off by ≈ 40 m on the same
     data (45 m of fall in that step from rest, against 4.87 m). With the deployment time
     known, the run-averaged NEES is inside its 95 % bounds at >= 90 % of the steps over the
-    whole run, free fall included.
+    whole run, free fall included (criterion 1 of the consistency test).
+
+    Why these bounds: a consistent Gaussian error is outside 3 σ with probability 0.27 %, so
+    of the 6 M = 1200 run-steps about 3 are; >= 99 % allows 12. With independent run-steps
+    (binomial) a consistent filter exceeds that with probability 3.4e-5; the 6 steps of a run
+    are correlated, and in the extreme (a run outside at all 6 steps or none, the 200 runs
+    the independent units) failing takes 3 runs outside, probability P(Poisson(0.54) >= 3) =
+    1.8 %. The spike puts nearly every run-step of the opening outside 3 σ. 12 m is a bound on
+    the error itself, under a third of the ≈ 40 m spike; σ_z on these steps is 1.1-3.7 m with
+    the deployment time known and up to 16 m without it (the early-deployment hypothesis), so
+    12 m is not a σ bound. Measured at these seeds: 4-6 run-steps outside 3 σ, at most 8.6 m.
     """
     runs = 200
     r = monte_carlo(kind, runs, 40, 0.5, seed=7 + known_deploy, deploy_time=7.0,
@@ -239,7 +261,13 @@ def test_gps_outage(kind):
     """No fixes for the 20 steps k = 11..30: every position variance grows at every step of
     the outage, and the error stays inside the 3-sigma ellipsoid of the position covariance
     (NEES_pos <= chi2.ppf(0.9973, 3), the 3-sigma probability) for >= 99 % of the agent-steps;
-    the first fix after the outage shrinks the covariance again."""
+    the first fix after the outage shrinks the covariance again.
+
+    Why 99 %: a consistent filter is outside the ellipsoid at 0.27 % of the 4000 agent-steps,
+    about 11; 99 % allows 40. Were the agent-steps independent, a consistent filter would
+    exceed that with probability about 1e-11; the 20 steps of one run's outage are strongly
+    correlated, and in the extreme (a run is outside at all 20 or none) the 200 runs are the
+    independent units and failing takes 3 runs outside, probability 1.8 %."""
     r = monte_carlo(kind, 200, 40, 1.0, seed=31, outage=(11, 30))
     var = np.diagonal(r.cov, axis1=2, axis2=3)  # (T+1, M, 3)
     for k in range(11, 31):
@@ -255,14 +283,19 @@ def test_gps_outage(kind):
 @pytest.mark.slow
 @pytest.mark.parametrize("kind", KINDS)
 def test_error_rises_as_gps_probability_falls(kind):
-    """Mean 3D self error over all steps and runs: below sqrt(3)·σ_gps with every fix, and
-    strictly rising for GPS probabilities 1, 0.6, 0.2 (report Fig. 7)."""
+    """Mean 3D self error over all steps and runs (M = 100, T = 60): with every fix, below the
+    mean 3D error of a raw fix, 2 sqrt(2/π) σ_gps = 1.60 σ_gps (a filter must beat its own
+    measurement; the bound was sqrt(3) σ_gps = 1.73 σ_gps, the RMS of a fix, which a filter
+    returning the raw fix would pass), and strictly rising for GPS probabilities 1, 0.6, 0.2
+    (report Fig. 7). Measured: 1.08, 1.38, 2.28 σ_gps; the standard error of each mean over
+    the 100 independent runs is 0.045-0.14 σ_gps, so the margins are 11, 4 and 6 of them
+    (the three sweeps share the seed, which correlates them and only narrows the gaps' SE)."""
     sigma = SelfLocConfig(kind=kind).gps_sigma_m
     means = []
     for p in (1.0, 0.6, 0.2):
         r = monte_carlo(kind, 100, 60, p, seed=61)
         means.append(float(np.mean(np.linalg.norm(r.err[1:], axis=2))))
-    assert means[0] < math.sqrt(3) * sigma, means
+    assert means[0] < 2 * math.sqrt(2 / math.pi) * sigma, means
     assert means[0] < means[1] < means[2], means
 
 
@@ -571,17 +604,32 @@ def test_sink_model_closed_form_matches_the_substeps(inflation_s, deploy_time):
 
 
 def test_command_moments_match_monte_carlo():
+    """The moments of a clipped normal command (closed form) and of a norm-saturated 2D command
+    against n = 200 000 samples each. Clipped: every mean within Z = 5 standard errors of the
+    sample mean, s/√n, and every variance within 5 of the sample variance, sqrt((m4 - s⁴)/n)
+    with m4 the sample fourth central moment (standard errors estimated from the same samples;
+    0 where every sample is clipped to the bound, so exact there, up to 1e-12 for rounding).
+    Norm-saturated: the mean within 5 standard errors plus gh_err = 0.02 m/s, the error of the
+    7×7 Gauss-Hermite rule the code uses near the bound (its integrand has a kink at the
+    circle |u| = v_max; against the exact mean, a Bessel-function quadrature, the rule is off
+    by up to 0.019 m/s for |u| within 5 σ of v_max, 0.003 m/s at |u| = 12.9 m/s)."""
     rng = np.random.default_rng(5)
+    n = 200_000
     mu = np.array([-0.5, 0.0, 1.5, 3.6, 13.0])
     m, v = clipped_normal_moments(mu, 0.4, 0.0, 3.65)
-    x = np.clip(mu[:, None] + 0.4 * rng.standard_normal((5, 200_000)), 0.0, 3.65)
-    assert np.allclose(m, x.mean(axis=1), atol=3e-3) and np.allclose(v, x.var(axis=1), atol=3e-3)
+    x = np.clip(mu[:, None] + 0.4 * rng.standard_normal((5, n)), 0.0, 3.65)
+    dev = x - x.mean(axis=1, keepdims=True)
+    var = np.mean(dev**2, axis=1)
+    se_var = np.sqrt((np.mean(dev**4, axis=1) - var**2) / n)
+    assert np.all(np.abs(m - x.mean(axis=1)) <= Z * np.sqrt(var / n) + 1e-12)
+    assert np.all(np.abs(v - var) <= Z * se_var + 1e-12)
     u = np.array([[3.0, 4.0], [12.9, 0.0], [20.0, 0.0]])
     m2, c2 = norm_saturated_moments(u, 0.433, 13.0)
     assert np.allclose(m2[0], u[0]) and np.allclose(c2[0], 0.433**2 * np.eye(2))
-    s = u[:, None] + 0.433 * rng.standard_normal((3, 200_000, 2))
+    s = u[:, None] + 0.433 * rng.standard_normal((3, n, 2))
     s *= np.minimum(1.0, 13.0 / np.linalg.norm(s, axis=2, keepdims=True))
-    assert np.allclose(m2, s.mean(axis=1), atol=0.02)
+    gh_err = 0.02
+    assert np.all(np.abs(m2 - s.mean(axis=1)) <= Z * s.std(axis=1) / math.sqrt(n) + gh_err)
     assert np.all(np.linalg.norm(m2, axis=1) <= 13.0 + 1e-9)
 
 

@@ -73,9 +73,10 @@ def _x_as_input(text: str) -> str:
 #: id -> (how to break the FMU, text the message must hold)
 CASES: dict[str, tuple[dict, str]] = {
     # (a) no binary for this platform
-    "no-binaries": (dict(drop=("binaries/",)), "no binary for this platform (linux64); it has: none"),
+    "no-binaries": (dict(drop=("binaries/",)), "no binary for this platform (linux64, x86_64-linux); it has: no binaries at all"),
     "only-win64": (dict(drop=("binaries/",), add={"binaries/win64/LinearChute.dll": b"MZ"}),
-                   "no binary for this platform (linux64); it has: win64"),
+                   "no binary for this platform (linux64, x86_64-linux); it has: "
+                   "binaries/win64/LinearChute.dll"),
     "wrong-library-name": (dict(drop=("binaries/",), add={"binaries/linux64/Other.so": b"\x7fELF"}),
                            "the shared library does not load: Cannot find shared library"),
     # (b) a shared library that does not load

@@ -1,7 +1,8 @@
 """Environment blocks (DESIGN §4 step 2, §7): GPS, compass and relative sensors, the network
 graph, the master-side wind field and the events acting on them. Statistics are checked on
-many draws with bounds of several standard errors, so the tests are deterministic and not
-fragile: a fixed seed, tolerances far wider than the sampling error."""
+many independent draws with fixed seeds; each bound is Z = 5 standard errors of the sample
+statistic under a correct implementation (tests/stats.py: the formulas, and why 5: a seed
+picked at random fails a correct implementation with probability 5.7e-7 per bound)."""
 
 from __future__ import annotations
 
@@ -14,6 +15,7 @@ import pytest
 
 from cosim.environment import Events, Network, Sensors, WindField
 from cosim.scenario import NS_PER_S, Scenario, apply_overrides, validate_data
+from tests.stats import Z, acf_se, binomial_se, mean_se, std_rel_se
 
 
 def make_scenario(*overrides: str, events: list[dict[str, Any]] | None = None) -> Scenario:
@@ -34,8 +36,9 @@ def _measure_many(sensors: Sensors, truth, heading, steps: int, events: Events |
 
 
 def _binomial_ok(hits: int, trials: int, p: float) -> bool:
-    """|hits/trials - p| within 4 standard deviations of a binomial proportion."""
-    return abs(hits / trials - p) <= 4 * math.sqrt(p * (1 - p) / trials) + 1e-12
+    """|hits/trials - p| within Z = 5 standard errors of a binomial proportion (exact for p = 0
+    and p = 1, where the standard error is 0)."""
+    return abs(hits / trials - p) <= Z * binomial_se(p, trials) + 1e-12
 
 
 def _spread_positions(n: int, rng: np.random.Generator, side: float = 2000.0) -> np.ndarray:
@@ -46,18 +49,22 @@ def _spread_positions(n: int, rng: np.random.Generator, side: float = 2000.0) ->
 
 
 def test_gps_noise_sigma_per_axis():
+    """n = 10 000 independent fixes per axis: sample std within Z std_rel_se(n) = 3.5 % of
+    σ = 2.5 m, sample mean within Z σ/√n = 0.125 m of 0."""
     s = make_scenario("swarm.count=20", "sensors.gps.sigma_m=2.5")
     truth = _spread_positions(20, np.random.default_rng(0))
     frames = _measure_many(Sensors(s), truth, np.zeros(20), 500)
     err = np.concatenate([f.gps[f.gps_valid] - truth[f.gps_valid] for f in frames])
     assert err.shape == (20 * 500, 3)  # probability 1, period 1 step: every agent every step
     sd = err.std(axis=0)
-    np.testing.assert_allclose(sd, 2.5, rtol=0.05)
-    np.testing.assert_allclose(err.mean(axis=0), 0.0, atol=4 * 2.5 / math.sqrt(len(err)))
+    np.testing.assert_allclose(sd, 2.5, rtol=Z * std_rel_se(len(err)))
+    np.testing.assert_allclose(err.mean(axis=0), 0.0, atol=Z * mean_se(2.5, len(err)))
 
 
 @pytest.mark.parametrize("p", [0.0, 0.3, 0.9, 1.0])
 def test_gps_fix_probability(p):
+    """10 000 Bernoulli trials: the fix rate within Z binomial standard errors of p (0.023 at
+    p = 0.3; exact at p = 0 and 1)."""
     s = make_scenario("swarm.count=10", f"sensors.gps.probability={p}")
     frames = _measure_many(Sensors(s), _spread_positions(10, np.random.default_rng(1)),
                            np.zeros(10), 1000)  # fmt: skip
@@ -105,6 +112,8 @@ def test_events_mask_interval_and_all_agents():
 
 
 def test_compass_sigma_and_wrap():
+    """Readings in [-π, π); n = 20 000 independent errors (wrapped; σ = 0.2 rad is far from the
+    wrap): sample std within Z std_rel_se(n) = 2.5 % of σ, mean within Z σ/√n = 0.007 rad."""
     s = make_scenario("swarm.count=50", "sensors.compass.sigma_rad=0.2")
     rng = np.random.default_rng(4)
     heading = rng.uniform(-3 * np.pi, 3 * np.pi, 50)  # also outside [-pi, pi)
@@ -113,8 +122,8 @@ def test_compass_sigma_and_wrap():
     c = np.array([f.compass for f in frames])
     assert np.all((c >= -np.pi) & (c < np.pi))
     err = (c - heading + np.pi) % (2 * np.pi) - np.pi
-    assert err.std() == pytest.approx(0.2, rel=0.05)
-    assert abs(err.mean()) < 4 * 0.2 / math.sqrt(err.size)
+    assert err.std() == pytest.approx(0.2, rel=Z * std_rel_se(err.size))
+    assert abs(err.mean()) < Z * mean_se(0.2, err.size)
 
 
 def test_compass_wrap_is_half_open_at_the_float_edge():
@@ -174,6 +183,9 @@ def test_relative_pairs_match_brute_force(seed):
 
 
 def test_relative_offset_sigma_and_probability():
+    """Every pair in range, probability 0.6: about 31 700 independent offset errors per axis,
+    sample std within Z std_rel_se(n) = 2.0 % of σ = 0.8 m; the acceptance rate over the
+    52 800 pair-steps within Z binomial standard errors (0.011) of 0.6."""
     rng = np.random.default_rng(7)
     n = 12
     s = make_scenario(f"swarm.count={n}", "sensors.relative.sigma_m=0.8",
@@ -182,7 +194,7 @@ def test_relative_offset_sigma_and_probability():
     frames = _measure_many(Sensors(s), truth, np.zeros(n), 400)
     err = np.concatenate([f.rel_offset - (truth[f.rel_pairs[:, 1]] - truth[f.rel_pairs[:, 0]])
                           for f in frames])  # fmt: skip
-    np.testing.assert_allclose(err.std(axis=0), 0.8, rtol=0.05)
+    np.testing.assert_allclose(err.std(axis=0), 0.8, rtol=Z * std_rel_se(len(err)))
     assert _binomial_ok(len(err), 400 * n * (n - 1), 0.6)
     full = make_scenario(f"swarm.count={n}", "sensors.relative.probability=1.0")
     f = Sensors(full).measure(0, truth, np.zeros(n), np.zeros(n, bool))
@@ -211,6 +223,8 @@ def test_network_links_are_exactly_the_pairs_in_3d_range(seed):
 
 
 def test_network_probability_and_link_loss():
+    """31 500 link draws (105 pairs in range, 300 steps): the link rate within Z binomial
+    standard errors (0.013) of 0.35; a link loss removes exactly the listed agents' links."""
     rng = np.random.default_rng(11)
     n = 15
     pos = rng.uniform(0, 30, (n, 3))  # all within 50 m
@@ -266,23 +280,33 @@ def test_gusts_add_their_vector_during_their_interval_only():
 
 @pytest.mark.parametrize("tau", [0.0, 5.0])
 def test_own_turbulence_sigma_and_correlation(tau):
-    n, steps, sigma = 20, 3000, 2.0
+    """20 agents' independent series of 5000 steps of 1 s, AR(1) with ρ = exp(-1/τ) (0 for
+    τ = 0), stationary from the start. Bounds of Z standard errors (tests/stats.py, with ρ):
+    the mean over agents and steps within 0.032 m/s (τ = 0) or 0.10 m/s (τ = 5) of the
+    scenario's mean, the std per axis within 1.1 % / 2.5 % of σ, and the autocorrelation
+    (pooled over the 3 axes) within 0.009 of 0 at lag 1 (τ = 0), within 0.016 of exp(-1) at
+    lag τ and 0.005 of exp(-1/τ) at lag 1 (τ = 5)."""
+    n, steps, sigma = 20, 5000, 2.0
+    rho1 = math.exp(-1 / tau) if tau > 0 else 0.0
     s = make_scenario(f"swarm.count={n}", f"wind.sigma_mps={sigma}", f"wind.tau_s={tau}",
                       "wind.mean_mps=[1.0, -2.0, 0.5]")  # fmt: skip
     w = WindField(s, Events(s), own_turbulence=True)
     series = np.array([w.step(k * NS_PER_S) for k in range(steps)])  # (steps, n, 3)
-    np.testing.assert_allclose(series.mean(axis=(0, 1)), [1.0, -2.0, 0.5], atol=0.1)
+    per_axis, pooled = steps * n, steps * n * 3
+    np.testing.assert_allclose(series.mean(axis=(0, 1)), [1.0, -2.0, 0.5],
+                               atol=Z * mean_se(sigma, per_axis, rho1))  # fmt: skip
     x = series - series.mean(axis=0)
-    np.testing.assert_allclose(x.std(axis=(0, 1)), sigma, rtol=0.05)
+    np.testing.assert_allclose(x.std(axis=(0, 1)), sigma, rtol=Z * std_rel_se(per_axis, rho1))
 
     def rho(lag: int) -> float:  # autocorrelation at a lag of so many steps
         return float(np.mean(x[lag:] * x[:-lag]) / np.mean(x * x))
 
     if tau > 0:  # step 1 s: a lag of tau is round(tau) steps
-        assert rho(round(tau)) == pytest.approx(math.exp(-1), abs=0.05)
-        assert rho(1) == pytest.approx(math.exp(-1 / tau), abs=0.05)
+        lag = round(tau)
+        assert rho(lag) == pytest.approx(math.exp(-1), abs=Z * acf_se(pooled, rho1, lag))
+        assert rho(1) == pytest.approx(rho1, abs=Z * acf_se(pooled, rho1, 1))
     else:  # white, held over one step: no correlation from step to step
-        assert abs(rho(1)) < 0.05
+        assert abs(rho(1)) < Z * acf_se(pooled)
 
 
 def test_builtin_plant_gets_no_master_turbulence():

@@ -53,7 +53,11 @@ def test_ik_and_same_control_start_from_the_same_release_points() -> None:
     np.testing.assert_array_equal(releases[0], releases[1])
 
 
-def test_table_runner_prints_ours_next_to_the_report_and_checks_the_targets() -> None:
+def test_table_runner_prints_ours_next_to_the_report() -> None:
+    """One seed, linear, N = 1 and 3: a run per (N, mode), printed next to the report's numbers.
+    The targets over the seeds are tests/cosim/test_table1.py; here only N = 1, directly: one
+    agent lands on the target with IK and with same control, at or below the report's
+    2.99 m / 0.01 m (the original's IK stopped 3 m short)."""
     rows = run_table([1], [1, 3], ["linear"], jobs=1)
     assert {(r["count"], r["mode"]) for r in rows} == {(1, "ik"), (1, "no_ik"), (3, "ik"),
                                                        (3, "no_ik")}  # fmt: skip
@@ -61,13 +65,11 @@ def test_table_runner_prints_ours_next_to_the_report_and_checks_the_targets() ->
     text = format_table(rows)
     for value in REPORT["linear"][3]:
         assert f"{value:.2f})" in text
-    failed = check(rows)
-    # one agent: IK and same control both land on the target, far below the report's 2.99 / 0.01
-    assert not [f for f in failed if "N=1 " in f]
-    ik3 = next(r for r in rows if r["count"] == 3 and r["mode"] == "ik")
-    no3 = next(r for r in rows if r["count"] == 3 and r["mode"] == "no_ik")
-    bad = [f for f in failed if "N=3:" in f]  # the RMS comparison
-    assert bool(bad) == (not ik3["rms_to_target_m"] < no3["rms_to_target_m"])
+    for r in rows:  # ours, in the cell of its mode
+        assert f"{r['centroid_error_m']:.2f} (" in text and f"{r['rms_to_target_m']:.2f} (" in text
+    for r in (r for r in rows if r["count"] == 1):
+        report = REPORT["linear"][1][0 if r["mode"] == "ik" else 1]
+        assert r["centroid_error_m"] <= report, (r["mode"], r["centroid_error_m"], report)
 
 
 def test_paper_scenarios_default_to_the_report_chain() -> None:
@@ -109,7 +111,10 @@ def test_table_check_flags_each_target() -> None:
                                             ("paper_unicycle_13", 1)])  # fmt: skip
 def test_paper_scenarios_land_the_centroid_with_the_whole_chain(name: str, seed: int) -> None:
     """Noise on (report levels), localization, IK guidance, avoidance: every agent lands, no
-    collision, the centroid within a few metres of the target (measured 0.6-4 m over 16 runs)."""
+    collision, the centroid within a few metres of the target (measured 0.6-4 m over 16 runs).
+    Here 0.64 m, 3.94 m, 3.59 m and an RMS of 37-42 m; the bounds, 8 m (twice the largest
+    distance measured) and 60 m (the report's RMS for N = 13 is 47-58 m), are a regression
+    check on three fixed seeds, no distribution over seeds is claimed."""
     sc = load_scenario(ROOT / "scenarios" / f"{name}.toml", ["record.enabled=false",
                                                               f"run.seed={seed}"])  # fmt: skip
     m = Master(sc, []).run().metrics

@@ -70,3 +70,17 @@ def test_cosim_build_command(plant_copy):
     )
     assert proc.returncode == 3
     assert "plant sources not found" in proc.stderr
+
+
+def test_concurrent_first_runs_build_the_fmu_once_each_waiting(plant_copy):
+    """Three processes need the same missing FMU at once (a process pool or two `cosim run`s
+    on a fresh clone): one builds under the model's build lock, the others wait and use it."""
+    env = {**os.environ, "COSIM_PLANT_DIR": str(plant_copy)}
+    code = "from cosim.build import ensure_fmu; print(ensure_fmu('unicycle'))"
+    procs = [subprocess.Popen([sys.executable, "-c", code], env=env, stdout=subprocess.PIPE,
+                              stderr=subprocess.PIPE, text=True) for _ in range(3)]  # fmt: skip
+    results = [p.communicate(timeout=300) for p in procs]
+    assert [p.returncode for p in procs] == [0, 0, 0], [err for _, err in results]
+    target = fmu_path("unicycle", plant_copy)
+    assert {out.strip() for out, _ in results} == {str(target)}
+    assert validate_fmu(str(target)) == []

@@ -10,11 +10,14 @@ import pytest
 from .conftest import OPEN_NOW, QUIET, run
 
 G = 9.81
-V_FREE = 55.0  # closed-canopy terminal speed at the default parameters
-V_OPEN = math.sqrt(2 * 100 * G / (1.225 * 1.5 * 45))  # 4.871 m/s
-V_MIN = 0.25 * V_OPEN  # 1.218 m/s
+V_FREE = 55.0  # closed-canopy terminal speed at the default parameters (report §II: 55 m/s)
 
 MODELS = ("linear", "unicycle")
+
+
+def defaults(md) -> dict[str, float]:
+    """The start values of the FMU's parameters, from its modelDescription.xml."""
+    return {v.name: float(v.start) for v in md.modelVariables if v.causality == "parameter"}
 
 
 @pytest.mark.parametrize("model", MODELS)
@@ -31,17 +34,23 @@ def test_free_fall_follows_tanh_and_settles_at_55(make_chute, model):
 
 
 @pytest.mark.parametrize("model", MODELS)
-def test_open_canopy_sink_and_full_brake(make_chute, model):
+def test_open_canopy_sink_and_full_brake(make_chute, unzipped, model):
+    """The open-canopy sink speed is the drag balance v = sqrt(2 m g / (rho cd A)) of the FMU's
+    own parameters, and at those defaults it is the report's 4.87 m/s (§II: m = 100 kg,
+    cd = 1.5, A = 45 m², stated to two decimals, so within 0.005); full brake holds
+    brake_min_fraction of it."""
+    p = defaults(unzipped[model][1])
+    v_open = math.sqrt(2 * p["mass"] * p["g"] / (p["rho"] * p["cd_open"] * p["area_open"]))
+    assert abs(v_open - 4.87) < 0.005
+    v_min = p["brake_min_fraction"] * v_open
     chute = make_chute(model).start(**QUIET, **OPEN_NOW, z0=500.0)
     r = run(chute, 20, 1.0)
     assert r["phase"][1] == 2
-    assert abs(-r["vz"][-1] - V_OPEN) < 0.05
-    assert abs(V_OPEN - 4.87) < 0.01
+    assert abs(-r["vz"][-1] - v_open) < 0.05
     r = run(chute, 20, 1.0, inputs=lambda k, t: {"brake_cmd": 100.0})  # clipped to the bound
-    assert abs(-r["vz"][-1] - V_MIN) < 0.05
-    assert abs(V_MIN - 1.22) < 0.01
+    assert abs(-r["vz"][-1] - v_min) < 0.05
     r = run(chute, 20, 1.0, inputs=lambda k, t: {"brake_cmd": 2.0})
-    assert abs(-r["vz"][-1] - (V_OPEN - 2.0)) < 0.05
+    assert abs(-r["vz"][-1] - (v_open - 2.0)) < 0.05
 
 
 @pytest.mark.parametrize("model", MODELS)
