@@ -155,6 +155,7 @@ class PlantBuildError(RuntimeError):
 
 def _cmd_run(args: argparse.Namespace) -> int:
     import json
+    import os
     import signal
     import threading
 
@@ -170,10 +171,12 @@ def _cmd_run(args: argparse.Namespace) -> int:
     stop = threading.Event()
 
     def on_signal(signum, frame):  # Ctrl-C and SIGTERM: stop between two steps, finish the log
-        if stop.is_set():  # a second signal while stopping: give up at once
-            raise KeyboardInterrupt
+        if stop.is_set():  # a second one changes nothing: the log is being finished
+            os.write(2, b"cosim run: already stopping; finishing the log\n")
         stop.set()
 
+    # installed until the command returns: a signal while the log is finished or the summary
+    # printed must not kill the process with another exit code (143 for SIGTERM)
     previous = {sig: signal.signal(sig, on_signal) for sig in (signal.SIGINT, signal.SIGTERM)}
     try:
         result = run(
@@ -184,25 +187,26 @@ def _cmd_run(args: argparse.Namespace) -> int:
             log_path=user_path(args.out).resolve() if args.out else None,
             scenario_text=user_path(args.scenario).read_text(),
         )
+        status, code = run_outcome(result, args.fail_on_collision)
+        if args.metrics:
+            path = user_path(args.metrics)
+            path.parent.mkdir(parents=True, exist_ok=True)
+            path.write_text(json.dumps({**result.metrics, "status": result.status,
+                                        "error": result.error, "exit_code": code}, indent=2)
+                            + "\n")  # fmt: skip
+        if not args.quiet:
+            _print_summary(result, status)
+        if result.status == "plant_failure":
+            print(f"cosim run: plant failure: {result.error}", file=sys.stderr)
+        elif result.status == "interrupted":
+            print("cosim run: interrupted; the log is finished", file=sys.stderr)
+        elif code == EXIT_COLLISION:
+            print(f"cosim run: {result.metrics['collisions']} collision(s)", file=sys.stderr)
+        return code
     finally:
-        for sig, handler in previous.items():
-            signal.signal(sig, handler)
-    status, code = run_outcome(result, args.fail_on_collision)
-    if args.metrics:
-        path = user_path(args.metrics)
-        path.parent.mkdir(parents=True, exist_ok=True)
-        path.write_text(json.dumps({**result.metrics, "status": result.status,
-                                    "error": result.error, "exit_code": code}, indent=2)
-                        + "\n")  # fmt: skip
-    if not args.quiet:
-        _print_summary(result, status)
-    if result.status == "plant_failure":
-        print(f"cosim run: plant failure: {result.error}", file=sys.stderr)
-    elif result.status == "interrupted":
-        print("cosim run: interrupted; the log is finished", file=sys.stderr)
-    elif code == EXIT_COLLISION:
-        print(f"cosim run: {result.metrics['collisions']} collision(s)", file=sys.stderr)
-    return code
+        if not getattr(args, "own_process", False):  # a library caller gets its handlers back
+            for sig, handler in previous.items():
+                signal.signal(sig, handler)
 
 
 def _cmd_inspect(args: argparse.Namespace) -> int:
@@ -219,6 +223,16 @@ def _cmd_inspect(args: argparse.Namespace) -> int:
     text, fits = inspect_fmu(args.fmu, mapping, kind, phase_values)
     print(text)
     return EXIT_OK if fits else EXIT_BAD_INPUT
+
+
+def _cmd_recover(args: argparse.Namespace) -> int:
+    from .recover import recover
+
+    out, found = recover(user_path(args.log), user_path(args.out) if args.out else None,
+                         overwrite=args.force)  # fmt: skip
+    print(f"{out}: recovered {found.describe()}"
+          + (f"; reading stopped at {found.stopped}" if found.stopped else ""))  # fmt: skip
+    return EXIT_OK
 
 
 def _cmd_summary(args: argparse.Namespace) -> int:
@@ -310,17 +324,34 @@ def make_parser() -> argparse.ArgumentParser:
     summ = sub.add_parser("summary", help="summarize an MCAP log written by cosim run")
     summ.add_argument("log", help="MCAP file")
     summ.set_defaults(func=_cmd_summary)
+
+    rec = sub.add_parser(
+        "recover",
+        help="write a finished log from an unfinished (.partial) or damaged one",
+        description="Read every complete record of LOG front to back (what a hard kill left "
+        "on disk: every chunk closed before it) and write them into a finished, indexed MCAP "
+        "with the metadata and attachments, marked 'recovered' in cosim.recording. "
+        "x.mcap.partial goes to x.mcap, any other x.mcap to x.recovered.mcap. LOG is kept.",
+    )
+    rec.add_argument("log", help="the .partial or damaged MCAP file")
+    rec.add_argument("--out", metavar="PATH", help="where to write the recovered log")
+    rec.add_argument("--force", action="store_true", help="replace --out if it exists")
+    rec.set_defaults(func=_cmd_recover)
     return parser
 
 
-def main(argv: Sequence[str] | None = None) -> int:
+def main(argv: Sequence[str] | None = None, *, own_process: bool = False) -> int:
+    """The CLI; ``own_process``: the process ends with this call (the ``cosim`` command), so
+    ``run`` keeps its signal handlers to the end (a late second signal changes nothing)."""
     parser = make_parser()
     args = parser.parse_args(argv)
+    args.own_process = own_process
     from .contract import ContractError
     from .fmu import FmuLoadError
     from .inspection import LogReadError
     from .outputs import OutputError
     from .recording import RecordingError
+    from .recover import RecoverError
     from .scenario import ScenarioError
 
     try:
@@ -330,7 +361,7 @@ def main(argv: Sequence[str] | None = None) -> int:
             raise
         print(err.report(), file=sys.stderr)
         return EXIT_BAD_INPUT
-    except (ContractError, FmuLoadError, LogReadError) as err:
+    except (ContractError, FmuLoadError, LogReadError, RecoverError) as err:
         if args.debug:
             raise
         print(f"cosim {args.command}: {err}", file=sys.stderr)
@@ -348,7 +379,23 @@ def main(argv: Sequence[str] | None = None) -> int:
     except KeyboardInterrupt:
         print("interrupted", file=sys.stderr)
         return EXIT_INTERRUPTED
+    except BrokenPipeError:  # e.g. `cosim summary LOG | head`: the reader has gone
+        import os
+
+        os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())
+        return EXIT_OK
+
+
+def entry() -> None:
+    """The ``cosim`` console command."""
+    import signal
+
+    code = main(own_process=True)
+    # the interpreter puts the default handlers back while it shuts down: a signal then would
+    # replace the exit code (143 for SIGTERM); from here on it stays pending, never delivered
+    signal.pthread_sigmask(signal.SIG_BLOCK, {signal.SIGINT, signal.SIGTERM})
+    sys.exit(code)
 
 
 if __name__ == "__main__":  # pragma: no cover
-    sys.exit(main())
+    entry()

@@ -92,7 +92,7 @@ class FmuFile:
     """A plant FMU on disk: model description, capability flags and extracted binaries."""
 
     def __init__(self, path: str | Path):
-        from fmpy import platform, read_model_description
+        from fmpy import platform, platform_tuple, read_model_description
         from fmpy.util import fmu_info  # noqa: F401  (import check: FMPy is complete)
 
         self.path = Path(path)
@@ -121,8 +121,10 @@ class FmuFile:
         platforms = supported_platforms(str(self.path))
         if platform not in platforms:
             raise FmuLoadError(
-                f"{self.path}: no binary for this platform ({platform}); it has: "
-                f"{', '.join(p for p in platforms if p not in {'c-code'}) or 'none'}"
+                f"{self.path}: no binary for this platform ({platform}, {platform_tuple}); it "
+                f"has: {_binaries(self.path) or 'no binaries at all'}"
+                + ("; it ships C sources: compile it for this platform with the tool that made "
+                   "it, or fmpy's compile_platform_binary" if "c-code" in platforms else "")
             )
 
     def unzip_dir(self) -> Path:
@@ -131,7 +133,8 @@ class FmuFile:
 
         if self._shared is not None and not self.only_once_per_process:
             return self._shared
-        d = Path(tempfile.mkdtemp(prefix=f"cosim-{self.identifier}-"))
+        remove_stale_extractions()
+        d = Path(tempfile.mkdtemp(prefix=f"{EXTRACT_PREFIX}{os.getpid()}-{self.identifier}-"))
         extract(str(self.path), unzipdir=str(d))
         self._dirs.append(d)
         if not self.only_once_per_process:
@@ -149,6 +152,43 @@ class FmuFile:
 
     def __exit__(self, *exc: object) -> None:
         self.close()
+
+
+#: extraction folders are ``<tmp>/cosim-fmu-<pid>-<identifier>-<random>``: the pid says whose
+EXTRACT_PREFIX = "cosim-fmu-"
+
+
+def remove_stale_extractions(root: Path | None = None) -> list[Path]:
+    """Remove the extraction folders of processes that no longer run (a killed or crashed run
+    cannot remove its own); return what was removed. A folder of a live process is kept."""
+    root = Path(root or tempfile.gettempdir())
+    removed = []
+    for d in root.glob(f"{EXTRACT_PREFIX}*"):
+        pid_text = d.name[len(EXTRACT_PREFIX):].split("-", 1)[0]
+        if not (pid_text.isdigit() and d.is_dir()) or int(pid_text) == os.getpid():
+            continue
+        try:
+            os.kill(int(pid_text), 0)
+            continue  # alive (or a pid now reused: keep it, to be safe)
+        except ProcessLookupError:
+            pass
+        except PermissionError:  # alive, another user's
+            continue
+        shutil.rmtree(d, ignore_errors=True)
+        removed.append(d)
+    return removed
+
+
+def _binaries(path: Path) -> str:
+    """The shared libraries an FMU ships, as ``binaries/<platform>/<file>`` paths."""
+    import zipfile
+
+    try:
+        with zipfile.ZipFile(path) as zf:
+            names = [n for n in zf.namelist() if n.startswith("binaries/") and not n.endswith("/")]
+    except (OSError, zipfile.BadZipFile):
+        return ""
+    return ", ".join(sorted(names))
 
 
 def _kind_of(type_name: str) -> str:

@@ -165,6 +165,19 @@ _FINAL = (("landed", ""), ("centroid_error_m", "m"), ("rms_to_target_m", "m"),
           ("min_separation_m", "m"), ("collisions", ""), ("near_misses", ""))  # fmt: skip
 
 
+def _recoverable(path: Path) -> str:
+    """What a stream reader can still read of ``path``, and what to do about it."""
+    from .recover import scan
+
+    found = scan(path.read_bytes())
+    if not found.messages:
+        return "No message can be read from it" + (f" ({found.stopped})" if found.stopped else "")
+    end = found.time_range_s[1] if found.time_range_s else 0.0
+    return (f"A stream reader reads {found.describe()}; the last complete chunk ends at t = "
+            f"{end:g} s (then: {found.stopped or 'the end of the file'}). `cosim recover {path}` "
+            "writes them into a finished log.")
+
+
 def summarize_log(path: str | Path) -> str:
     """What a cosim log holds: time range, run and recording metadata, every topic (the
     per-agent ones grouped by signal) with its message count, and the final swarm figures.
@@ -183,7 +196,8 @@ def summarize_log(path: str | Path) -> str:
     if path.name.endswith(".partial"):
         raise LogReadError(
             f"{path}: an unfinished log (the run is still writing it, or was killed before it "
-            "could finish it); a run finishes and renames it on every normal end, error or signal"
+            "could finish it; a run finishes and renames it on every normal end, error or "
+            f"signal). {_recoverable(path)}"
         )
     try:
         with path.open("rb") as stream:
@@ -203,7 +217,8 @@ def summarize_log(path: str | Path) -> str:
         if path.stat().st_size == 0:
             raise LogReadError(f"{path}: an empty file, not an MCAP log") from None
         reason = f"{type(err).__name__}: {err}".rstrip(": ")
-        raise LogReadError(f"{path}: not a readable MCAP log ({reason})") from None
+        raise LogReadError(f"{path}: not a readable MCAP log ({reason}). "
+                           f"{_recoverable(path)}") from None  # fmt: skip
     stats = summary.statistics
     lines = [f"{path}",
              f"  {stats.message_count} messages on {stats.channel_count} channels, t = "

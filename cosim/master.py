@@ -104,6 +104,29 @@ def place_release(
     return points
 
 
+#: the contract parameters the master sets for every agent, and what the user sets instead
+MASTER_PARAMETERS = {
+    "x0": "swarm.release_m and swarm.spread_m (the release box)",
+    "y0": "swarm.release_m and swarm.spread_m (the release box)",
+    "z0": "swarm.release_m and swarm.spread_m (the release box)",
+    "heading0": "nothing: every agent is released heading along +x (0 rad)",
+    "seed": "run.seed (each agent's plant seed is derived from it)",
+}
+#: the built-in plants' parameters that come from other sections of the scenario
+BUILTIN_FROM_SCENARIO = {
+    "step_s": "plant.step_s", "wind_sigma": "wind.sigma_mps", "wind_tau": "wind.tau_s",
+    "wind_mean_x": "wind.mean_mps", "wind_mean_y": "wind.mean_mps", "wind_mean_z": "wind.mean_mps",
+}  # fmt: skip
+
+
+def _builtin_values(scenario: Scenario) -> dict[str, float]:
+    """The values of BUILTIN_FROM_SCENARIO for one scenario."""
+    w = scenario.wind
+    return {"step_s": scenario.plant.step_s, "wind_sigma": w.sigma_mps, "wind_tau": w.tau_s,
+            "wind_mean_x": w.mean_mps[0], "wind_mean_y": w.mean_mps[1],
+            "wind_mean_z": w.mean_mps[2]}  # fmt: skip
+
+
 class Plant:
     """The plant FMU of a scenario, instantiated once per agent, with the contract resolved.
 
@@ -134,10 +157,7 @@ class Plant:
             if "seed" in names:
                 values[names["seed"]] = fmu_seed(scenario.run.seed, run_index, i)
             if builtin:
-                w = scenario.wind
-                values.update(step_s=scenario.plant.step_s, wind_sigma=w.sigma_mps,
-                              wind_tau=w.tau_s, wind_mean_x=w.mean_mps[0],
-                              wind_mean_y=w.mean_mps[1], wind_mean_z=w.mean_mps[2])  # fmt: skip
+                values.update(_builtin_values(scenario))
             values.update(extra)
             params.append(values)
         try:
@@ -175,6 +195,18 @@ class Plant:
                 close = difflib.get_close_matches(k, list(self.file.variables), n=3)
                 hint = f" (closest: {', '.join(close)})" if close else ""
                 problems.append(f"plant.parameters.{k}: {self.file.name} has no {k!r}{hint}")
+            raise ScenarioError(problems)
+        owned = {names[c]: (c, where) for c, where in MASTER_PARAMETERS.items() if c in names}
+        if builtin:
+            owned |= {k: (k, where) for k, where in BUILTIN_FROM_SCENARIO.items()}
+        clash = [k for k in plant.parameters if k in owned]
+        if clash:
+            problems = []
+            for k in clash:
+                contract, where = owned[k]
+                what = k if contract == k else f"{k} (the contract's {contract})"
+                problems.append(f"plant.parameters.{k}: {what} is set by the master for every "
+                                f"agent; set {where} instead")  # fmt: skip
             raise ScenarioError(problems)
 
     @classmethod

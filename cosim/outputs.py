@@ -16,6 +16,7 @@ from __future__ import annotations
 import errno
 import fcntl
 import os
+import time
 from pathlib import Path
 from types import TracebackType
 
@@ -55,6 +56,16 @@ def check_writable(path: Path, what: str) -> None:
     path.unlink()
 
 
+def _holder(fd: int, wait_s: float = 2.0) -> str:
+    """The PID the lock's holder wrote; it writes it just after locking, so wait a little."""
+    deadline = time.monotonic() + wait_s
+    while True:
+        text = os.pread(fd, 32, 0).decode(errors="replace").strip()
+        if text or time.monotonic() > deadline:
+            return text or "unknown"
+        time.sleep(0.01)
+
+
 class LogLock:
     """Exclusive claim on a log path for the lifetime of one run (a context manager)."""
 
@@ -74,7 +85,7 @@ class LogLock:
             try:
                 fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
             except OSError as err:
-                holder = os.read(fd, 32).decode(errors="replace").strip() or "unknown"
+                holder = _holder(fd)
                 os.close(fd)
                 if err.errno not in (errno.EWOULDBLOCK, errno.EAGAIN, errno.EACCES):
                     raise OutputError(f"log {self.log}: cannot lock it: {err.strerror}") from None

@@ -822,6 +822,13 @@ def _writer_main(setup: LogSetup, data: Connection, result: Connection,
             except (EOFError, OSError):  # OSError: end of file in the middle of a message
                 reason = "the run's process ended without ending the log (killed?)"
                 _reply(result, ("done", writer.finish(writer.t_ns, "aborted", reason)))
+                # the run's process cannot say it any more (SIGKILL, a crash inside a plant FMU)
+                sys.stderr.write(
+                    f"cosim: the run's process ended without ending the log (killed, or a crash "
+                    f"inside the plant FMU); the log is finished up to t = {writer.t_ns / 1e9:g} "
+                    f"s: {setup.path}\n"
+                )
+                sys.stderr.flush()
                 return
             if type(message) is _End:
                 _reply(result, ("done", writer.finish(*message)))

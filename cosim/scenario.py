@@ -71,11 +71,46 @@ PositiveOrMatrix = Positive | Matrix2
 Vec3 = Annotated[list[float], Field(min_length=3, max_length=3)]
 
 
+#: the smallest communication step: the onboard software runs once per step (the plant FMUs
+#: integrate on their own finer grid), so a smaller one only multiplies the cost
+MIN_STEP_S = 1e-3
+#: the most steps one run may take (10^7 steps of a 13-agent swarm are about a day of wall time)
+MAX_STEPS = 10_000_000
+#: a wind or gust speed beyond this is a typing mistake, not weather (the strongest gusts
+#: measured at the surface are about 110 m/s; parachutes are dropped below 20 m/s)
+MAX_WIND_MPS = 100.0
+
+
 class RunSection(_Section):
-    step_s: Positive = Field(1.0, description="communication step (report: dt = 1 s)")
+    step_s: Positive = Field(1.0, description="communication step (report: dt = 1 s), >= 1 ms")
     end_s: Positive = Field(600.0, description="end time; the run also ends when all have landed")
     seed: Annotated[int, Field(ge=0, lt=2**63)] = Field(1, description="root seed of the run")
-    name: str | None = Field(None, description="run name (default: the scenario file's stem)")
+    name: str | None = Field(
+        None, description="run name (default: the scenario file's stem); a file name, no folder"
+    )
+
+    @field_validator("step_s")
+    @classmethod
+    def _step_not_tiny(cls, value: float) -> float:
+        if value < MIN_STEP_S:
+            raise ValueError(
+                f"{value!r} is below {MIN_STEP_S:g} s: the onboard software runs once per step "
+                "and the plant FMUs integrate on their own finer grid (plant.step_s), so a "
+                "smaller step only multiplies the cost"
+            )
+        return value
+
+    @field_validator("name")
+    @classmethod
+    def _name_is_a_file_name(cls, value: str | None) -> str | None:
+        if value is not None and (not value.strip() or value in {".", ".."} or
+                                  any(c in value for c in "/\\\0")):  # fmt: skip
+            raise ValueError(
+                f"{value!r} is not a file name: it names the log logs/<name>-<seed>.mcap, so it "
+                "may hold no '/', '\\' or NUL and may not be '.' or '..' (use record.path to "
+                "write the log elsewhere)"
+            )
+        return value
 
 
 class SwarmSection(_Section):
@@ -154,10 +189,31 @@ class PlantSection(_Section):
         return value
 
 
+def _wind_bound(value: float, what: str) -> None:
+    if abs(value) > MAX_WIND_MPS:
+        raise ValueError(
+            f"{what} {value:g} m/s is beyond {MAX_WIND_MPS:g} m/s, stronger than any measured "
+            "surface gust (about 110 m/s): a typing mistake?"
+        )
+
+
 class WindSection(_Section):
     mean_mps: Vec3 = [0.0, 0.0, 0.0]
     sigma_mps: NonNegative = Field(1.0, description="turbulence σ per axis (report: 1 m per step)")
     tau_s: NonNegative = Field(0.0, description="correlation time; 0 = white, held over a step")
+
+    @field_validator("mean_mps")
+    @classmethod
+    def _mean_bounded(cls, value: list[float]) -> list[float]:
+        for v in value:
+            _wind_bound(v, "a mean wind of")
+        return value
+
+    @field_validator("sigma_mps")
+    @classmethod
+    def _sigma_bounded(cls, value: float) -> float:
+        _wind_bound(value, "a turbulence σ of")
+        return value
 
 
 class GpsSection(_Section):
@@ -349,6 +405,8 @@ class EventSection(_Section):
             raise ValueError(f"a gust needs values = [wx, wy, wz] in m/s, got {self.values}")
         if self.kind != "gust" and self.values:
             raise ValueError(f"{self.kind} takes no values, got {self.values}")
+        for v in self.values:
+            _wind_bound(v, "a gust of")
         return self
 
 
@@ -424,6 +482,10 @@ def apply_overrides(data: dict[str, Any], overrides: Iterable[str]) -> dict[str,
         if not sep or not key:
             problems.append(f"--set {item!r}: expected key.path=value")
             continue
+        if "\n" in item or "\r" in item:
+            problems.append(f"--set {item!r}: a line break in a value (TOML reads only up to "
+                            "it); give the value on one line")  # fmt: skip
+            continue
         parts = key.split(".")
         node = out
         for part in parts[:-1]:
@@ -476,11 +538,61 @@ def _fields_at(loc: Sequence[Any]) -> list[str]:
     return [k for k in fields if k not in {"base_dir", "stem"}]
 
 
+#: the names pydantic gives the branches of a union in an error's location
+_BRANCHES = {"float": "a number", "int": "an integer", "bool": "true or false", "str": "a string",
+             "list": "a list", "dict": "a table", "none": "nothing"}  # fmt: skip
+
+
+def _is_branch(part: Any) -> bool:
+    text = str(part)
+    return text.startswith("function-") or "[" in text or text in _BRANCHES
+
+
+def _key(error: dict[str, Any]) -> str:
+    """The key path of an error, without the union branches pydantic adds to it."""
+    return ".".join(str(p) for p in error["loc"] if not _is_branch(p)) or "(top level)"
+
+
+def _rank(error: dict[str, Any]) -> int:
+    """Which of one key's errors (one per branch of a union) says most about the mistake."""
+    kind = error["type"]
+    if kind == "finite_number":
+        return 0
+    if kind == "value_error":
+        return 1
+    if kind.endswith(("_type", "_parsing")) or kind in {"literal_error", "is_instance_of"}:
+        return 3  # only says the value is not of that branch
+    return 2  # a bound of the right type (e.g. greater_than)
+
+
+def _problems(errors: list[dict[str, Any]]) -> list[str]:
+    """One problem per mistake: the errors a union gives for one key become one line."""
+    groups: dict[str, list[dict[str, Any]]] = {}
+    for error in errors:
+        groups.setdefault(_key(error), []).append(error)
+    out = []
+    for key, group in groups.items():
+        best = min(group, key=_rank)
+        if len(group) == 1 or _rank(best) < 3:
+            out.append(_describe(best))
+            continue
+        kinds = []
+        for error in group:
+            branch = next((str(p) for p in reversed(error["loc"]) if _is_branch(p)), "")
+            if branch.startswith("literal["):
+                name = branch.removeprefix("literal[").removesuffix("]").replace(",", " or")
+            else:
+                name = _BRANCHES.get(branch.split("[")[0], branch)
+            if name not in kinds:
+                kinds.append(name)
+        if "a number" in kinds and "an integer" in kinds:
+            kinds.remove("an integer")
+        out.append(f"{key} = {best.get('input')!r}: expected {' or '.join(kinds)}")
+    return out
+
+
 def _describe(error: dict[str, Any]) -> str:
-    loc = [str(p) for p in error["loc"] if not str(p).startswith("function-")]
-    # pydantic adds the union branch to the location (e.g. 'list[...]'): drop such parts
-    loc = [p for p in loc if not any(c in p for c in "[]")]
-    key = ".".join(loc) or "(top level)"
+    key = _key(error)
     value = error.get("input")
     if error["type"] == "extra_forbidden":
         parent = [p for p in error["loc"][:-1]]
@@ -518,7 +630,19 @@ def _check_rates(s: Scenario) -> list[str]:
                 f"{key} = {value!r}: not an integer multiple of run.step_s = {step!r} "
                 f"(e.g. {max(below, step):g} or {below + step:g})"
             )
+    steps = s.run.end_s / step
+    if steps > MAX_STEPS:
+        problems.append(
+            f"run.end_s = {s.run.end_s!r}: {steps:.3g} steps of run.step_s = {step!r}; at most "
+            f"{MAX_STEPS:.0e} (about a day of wall time for a small swarm): lower run.end_s or "
+            "raise run.step_s"
+        )
     for i, event in enumerate(s.events):
+        if event.at_s >= s.run.end_s:
+            problems.append(
+                f"events.{i}.at_s = {event.at_s!r}: the run ends at run.end_s = {s.run.end_s!r}, "
+                "so this event would never happen (events start in [0, end_s))"
+            )
         if event.agents != "all":
             bad = [a for a in event.agents if a >= s.swarm.count]
             if bad:
@@ -556,7 +680,7 @@ def validate_data(data: dict[str, Any], base_dir: Path, stem: str, source: str,
     try:
         scenario = Scenario.model_validate({**data, "base_dir": base_dir, "stem": stem})
     except ValidationError as err:
-        problems = [_describe(e) for e in err.errors()]
+        problems = _problems(err.errors())
         raise ScenarioError(_attribute(problems, overrides), source) from None
     problems = _check_rates(scenario)
     if problems:
