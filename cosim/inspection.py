@@ -216,6 +216,10 @@ def summarize_log(path: str | Path) -> str:
     except Exception as err:  # noqa: BLE001 - mcap, zstd and struct raise many kinds: one answer
         if path.stat().st_size == 0:
             raise LogReadError(f"{path}: an empty file, not an MCAP log") from None
+        with path.open("rb") as stream:
+            if not stream.read(8).startswith(b"\x89MCAP"):
+                raise LogReadError(f"{path}: not an MCAP file (it does not start with the MCAP "
+                                   "magic bytes)") from None  # fmt: skip
         reason = f"{type(err).__name__}: {err}".rstrip(": ")
         raise LogReadError(f"{path}: not a readable MCAP log ({reason}). "
                            f"{_recoverable(path)}") from None  # fmt: skip

@@ -36,6 +36,7 @@ from .recorder import PARTIAL_SUFFIX, RECORDING_METADATA
 __all__ = ["Scan", "RecoverError", "scan", "recover", "default_output"]
 
 
+MAGIC = b"\x89MCAP0\r\n"
 #: the length the writer puts on the chunk it is still writing (filled in when it closes it)
 UNFINISHED_LENGTH = 2**64 - 1
 UNFINISHED_CHUNK = "the chunk being written when the run stopped (unfinished)"
@@ -77,6 +78,9 @@ class Scan:
 def scan(data: bytes) -> Scan:
     """Every complete record of ``data``, in file order; stops at the first unreadable one."""
     out = Scan()
+    if not data.startswith(MAGIC):
+        out.stopped = "not an MCAP file (it does not start with the MCAP magic bytes)"
+        return out
     reader = StreamReader(io.BytesIO(data), skip_magic=False, emit_chunks=True)
     try:
         for record in reader.records:

@@ -200,7 +200,7 @@ def test_summary_lists_per_agent_topics_and_the_final_figures(tmp_path, capsys) 
 
 @pytest.mark.parametrize(
     ("content", "message"),
-    [(None, "no such file"), (b"", "empty file"), (b"hello, not a log", "not a readable MCAP"),
+    [(None, "no such file"), (b"", "empty file"), (b"hello, not a log", "not an MCAP file"),
      (b"\x89MCAP0\r\n" + b"\x00" * 40, "not a readable MCAP")],
 )  # fmt: skip
 def test_summary_of_a_bad_file_is_a_message_not_a_traceback(tmp_path, capsys, content, message):
