@@ -1,0 +1,63 @@
+"""Behaviour unchanged by refactoring (issue [wiring]): the metrics of fixed runs are
+bit-identical (equal floats, equal counts) to those recorded before the wiring layer was
+rebuilt, in ``tests/cosim/data/golden_metrics.json``.
+
+Re-record only for a change that is meant to move them, and say so in the commit:
+``python -m tests.cosim.test_golden_metrics --record``.
+"""
+
+from __future__ import annotations
+
+import json
+import sys
+from pathlib import Path
+
+import pytest
+
+from cosim.master import run
+from cosim.scenario import load_scenario
+
+ROOT = Path(__file__).resolve().parents[2]
+GOLDEN = Path(__file__).with_name("data") / "golden_metrics.json"
+
+#: name -> (scenario, overrides)
+CASES: dict[str, tuple[str, list[str]]] = {
+    "quick-unicycle-1": ("quick", ["run.seed=1"]),
+    "quick-unicycle-2": ("quick", ["run.seed=2"]),
+    "quick-linear-1": ("quick", ["run.seed=1", "plant.model=linear"]),
+    "quick-linear-2": ("quick", ["run.seed=2", "plant.model=linear"]),
+    "paper_unicycle_13-2": ("paper_unicycle_13", ["run.seed=2"]),
+    "paper_linear_9-3": ("paper_linear_9", ["run.seed=3"]),
+    "crossing_13-1": ("crossing_13", ["run.seed=1"]),
+    "table1-linear-7-ik-5": ("table1", ["plant.model=linear", "swarm.count=7", "run.seed=5",
+                                        "guidance.mode=ik"]),
+    "table1-unicycle-13-same-6": ("table1", ["plant.model=unicycle", "swarm.count=13",
+                                             "run.seed=6", "guidance.mode=same"]),
+}  # fmt: skip
+
+#: wall time is the machine's, not the run's
+NOT_COMPARED = {"wall_s"}
+
+
+def metrics(name: str) -> dict:
+    scenario, overrides = CASES[name]
+    s = load_scenario(ROOT / "scenarios" / f"{scenario}.toml", ["record.enabled=false",
+                                                                 *overrides])  # fmt: skip
+    result = run(s)
+    assert result.status == "ok", result.error
+    return {k: v for k, v in result.metrics.items() if k not in NOT_COMPARED}
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("name", sorted(CASES))
+def test_metrics_are_bit_identical_to_the_recorded_ones(name: str) -> None:
+    golden = json.loads(GOLDEN.read_text())[name]
+    assert metrics(name) == golden  # floats compared exactly (JSON keeps every bit)
+
+
+if __name__ == "__main__":  # pragma: no cover
+    if sys.argv[1:] != ["--record"]:
+        sys.exit("usage: python -m tests.cosim.test_golden_metrics --record")
+    out = {name: metrics(name) for name in sorted(CASES)}
+    GOLDEN.write_text(json.dumps(out, indent=1, sort_keys=True) + "\n")
+    print(f"wrote {GOLDEN}")
