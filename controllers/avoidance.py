@@ -66,6 +66,7 @@ from .lowlevel import (
     vertical_brake,
     weighted_centroid,
 )
+from .model import OnboardModel
 from .voronoi import Cell, CellConfig, agent_cell, cells
 
 __all__ = ["AvoidanceConfig", "AvoidanceOutput", "Avoidance", "exact_beliefs"]
@@ -81,25 +82,51 @@ class AvoidanceConfig:
     pdf_sigma_m: float = math.sqrt(1e3)  # report: Σ = 1e3 I
     k_p: float = 1.0  # linear gain, <= 1/dt (eq. 22)
     k_v: float = 1.0
-    v_max: float = 13.0
-    omega_max: float = math.pi / 6
-    sink_open_mps: float = 4.871
-    sink_min_mps: float = 1.218
     brake_altitude_m: float = 100.0
     emergency: bool = True
     goal_clip_m: float = 1000.0
     centroid: str = "weighted"  # "weighted" (eq. 8) | "goal" | "closest" (module docstring)
+    #: the onboard model (command bounds, sink rates; its body, κ and landed rule are the
+    #: cell's); default the report's, of this kind
+    model: OnboardModel | None = None
 
     def __post_init__(self) -> None:
         if self.kind not in ("linear", "unicycle"):
             raise ValueError(f"kind must be linear or unicycle, not {self.kind!r}")
+        if self.model is None:
+            object.__setattr__(self, "model", OnboardModel(kind=self.kind))
+        if not isinstance(self.model, OnboardModel) or self.model.kind != self.kind:
+            raise ValueError(f"model must be an OnboardModel of kind {self.kind}")
+        m, c = self.model, self.cell
+        shared = ("body_radius_m", "body_height_m", "kappa", "landed_altitude_m")
+        differ = [k for k in shared if getattr(m, k) != getattr(c, k)]
+        if differ:
+            raise ValueError(f"the cell and the onboard model disagree on {differ}: build the "
+                             "cell from the model (CellConfig.of)")  # fmt: skip
         if self.centroid not in ("weighted", "goal", "closest"):
             raise ValueError(f"centroid must be weighted, goal or closest, not {self.centroid!r}")
         if self.k_p * self.dt > 1 + 1e-12:
             raise ValueError(f"k_p = {self.k_p} must be <= 1/dt = {1 / self.dt} (report eq. 22)")
-        for name in ("dt", "pdf_sigma_m", "k_p", "k_v", "v_max", "omega_max", "goal_clip_m"):
+        for name in ("dt", "pdf_sigma_m", "k_p", "k_v", "goal_clip_m"):
             if not getattr(self, name) > 0:
                 raise ValueError(f"{name} must be > 0")
+
+    # the model's values, under the names of the control laws
+    @property
+    def v_max(self) -> float:
+        return self.model.v_max_mps
+
+    @property
+    def omega_max(self) -> float:
+        return self.model.omega_max_radps
+
+    @property
+    def sink_open_mps(self) -> float:
+        return self.model.sink_open_mps
+
+    @property
+    def sink_min_mps(self) -> float:
+        return self.model.sink_min_mps
 
 
 @dataclass

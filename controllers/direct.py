@@ -19,6 +19,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from .model import OnboardModel
+
 __all__ = ["DirectGuidance"]
 
 
@@ -28,19 +30,21 @@ class DirectGuidance:
 
     kind: str
     target_xy: tuple[float, float]
-    v_max: float = 13.0
-    omega_max: float = np.pi / 6
     k_p: float = 1.0
     k_v: float = 1.0
     brake_altitude_m: float = 100.0
-    sink_open_mps: float = 4.871
-    sink_min_mps: float = 1.218
+    #: the onboard model (command bounds, sink rates); default the report's, of this kind
+    model: OnboardModel | None = None
 
     def __post_init__(self) -> None:
         if self.kind not in ("linear", "unicycle"):
             raise ValueError(f"kind must be linear or unicycle, not {self.kind!r}")
-        if min(self.v_max, self.omega_max, self.k_p, self.k_v) <= 0:
-            raise ValueError("v_max, omega_max, k_p and k_v must be > 0")
+        if self.model is None:
+            object.__setattr__(self, "model", OnboardModel(kind=self.kind))
+        if not isinstance(self.model, OnboardModel) or self.model.kind != self.kind:
+            raise ValueError(f"model must be an OnboardModel of kind {self.kind}")
+        if min(self.k_p, self.k_v) <= 0:
+            raise ValueError("k_p and k_v must be > 0")
 
     def step(self, pos: np.ndarray, heading: np.ndarray, goals: np.ndarray | None = None
              ) -> np.ndarray:  # fmt: skip
@@ -49,6 +53,7 @@ class DirectGuidance:
         pos : (N, 3) m, heading : (N,) rad; goals : (N, 2) m, default the target (the guidance's
         goals when a guidance mode runs without the avoidance).
         """
+        m = self.model
         pos = np.asarray(pos, float)
         assert pos.ndim == 2 and pos.shape[1] == 3, pos.shape
         goal = np.asarray(self.target_xy if goals is None else goals, float)
@@ -57,14 +62,14 @@ class DirectGuidance:
         if self.kind == "linear":
             u = self.k_p * d
             speed = np.linalg.norm(u, axis=1)
-            scale = np.minimum(1.0, self.v_max / np.maximum(speed, 1e-300))
+            scale = np.minimum(1.0, m.v_max_mps / np.maximum(speed, 1e-300))
             out[:, :2] = u * scale[:, None]
         else:
             h = np.stack([np.cos(heading), np.sin(heading)], axis=1)
             along = np.einsum("ij,ij->i", h, d)
             across = h[:, 0] * d[:, 1] - h[:, 1] * d[:, 0]
-            out[:, 0] = np.clip(self.k_v * np.maximum(0.0, along), 0.0, self.v_max)
-            out[:, 1] = self.omega_max / np.pi * np.arctan2(across, along)
+            out[:, 0] = np.clip(self.k_v * np.maximum(0.0, along), 0.0, m.v_max_mps)
+            out[:, 1] = m.omega_max_radps / np.pi * np.arctan2(across, along)
         out[:, 2] = np.where(pos[:, 2] < self.brake_altitude_m,
-                             self.sink_open_mps - self.sink_min_mps, 0.0)  # fmt: skip
+                             m.brake_max_mps, 0.0)  # fmt: skip
         return out

@@ -72,6 +72,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from .model import OnboardModel
 from .voronoi import believed_landed
 
 __all__ = [
@@ -268,7 +269,6 @@ class GuidanceConfig:
     state_weight: float | tuple = 50.0  # S (number = times I2), report §IV-E.1 / original
     input_weight: float | tuple = 0.1  # R
     horizon: str = "to-ground"  # "to-ground" | "infinite"
-    sink_open_mps: float = 4.871
     postural_target: str = "centroid"  # "centroid" (desired centroid) | "target"
     postural_schedule: str = "distance"  # "distance" | "time"
     postural_weight: float = 1e-3  # w_max
@@ -277,9 +277,11 @@ class GuidanceConfig:
     damping: float = 1e-3  # beta (original 1e-3)
     ik_tolerance_m: float = 1e-6
     ik_max_iterations: int = 50
-    landed_altitude_m: float = 0.5  # agents believed at or below this (+ 3 σ_z) are fixed in the IK
     landed_clearance_m: float = 15.0  # goals are kept this far from agents believed landed
     ik_share: str = "time-to-ground"  # "time-to-ground" | "uniform": who corrects the centroid
+    #: the onboard model: the open sink rate (time to the ground), the landed rule and κ (who
+    #: is fixed in the IK: believed at or below landed_altitude_m + κ σ_z)
+    model: OnboardModel = field(default_factory=OnboardModel)
 
     def __post_init__(self) -> None:
         if self.mode not in MODES:
@@ -296,13 +298,14 @@ class GuidanceConfig:
             raise ValueError(
                 f"postural_schedule must be distance or time, not {self.postural_schedule!r}"
             )
-        for name in ("dt", "sink_open_mps", "postural_distance_m", "damping", "ik_tolerance_m"):
+        if not isinstance(self.model, OnboardModel):
+            raise ValueError("model must be an OnboardModel")
+        for name in ("dt", "postural_distance_m", "damping", "ik_tolerance_m"):
             if not getattr(self, name) > 0:
                 raise ValueError(f"{name} must be > 0")
         for name in (
             "postural_weight",
             "postural_rate_per_s",
-            "landed_altitude_m",
             "landed_clearance_m",
         ):
             if not getattr(self, name) >= 0:  # also NaN
@@ -378,7 +381,8 @@ class Guidance:
         if self._landed is None or self._landed.shape != (n, n):
             self._landed = np.zeros((n, n), bool)
             self._landed_xy = np.zeros((n, n, 2))
-        down = known & believed_landed(mean[:, :, 2], cov, self.cfg.landed_altitude_m)
+        model = self.cfg.model
+        down = known & believed_landed(mean[:, :, 2], cov, model.landed_altitude_m, model.kappa)
         np.fill_diagonal(down, False)
         self._landed |= down
         assert self._landed_xy is not None
@@ -420,7 +424,7 @@ class Guidance:
         shares = np.ones(n)
         guided = np.asarray(phase) == 2
         sink = np.broadcast_to(
-            cfg.sink_open_mps if sink_mps is None else np.asarray(sink_mps, float), (n,)
+            cfg.model.sink_open_mps if sink_mps is None else np.asarray(sink_mps, float), (n,)
         )
         for i in np.flatnonzero(guided):
             self._opened_s.setdefault(int(i), t_s)
@@ -456,7 +460,7 @@ class Guidance:
                 if cfg.ik_share == "time-to-ground":
                     # each agent's share of the correction in proportion to its time left
                     z = np.maximum(mean[i, seen[movable], 2], 0.0)
-                    t_left = np.maximum(z / cfg.sink_open_mps, cfg.dt)
+                    t_left = np.maximum(z / cfg.model.sink_open_mps, cfg.dt)
                     beta = cfg.damping * np.sqrt(t_left.sum() / len(t_left) / t_left)
                 res = ik_solve(x0, fixed, c_d, post, w, beta, cfg.ik_tolerance_m,
                                cfg.ik_max_iterations)  # fmt: skip

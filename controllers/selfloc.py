@@ -105,12 +105,14 @@ parameters by name).
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from typing import NamedTuple
 
 import numpy as np
 from filterpy.kalman import ExtendedKalmanFilter, KalmanFilter
 from scipy.special import ndtr
+
+from .model import OnboardModel, SinkParams
 
 __all__ = [
     "PHASE_FREE_FALL",
@@ -265,63 +267,6 @@ def unicycle_arc(theta: np.ndarray, v: np.ndarray, omega: np.ndarray,
 
 # ---------------------------------------------------------------------------------------------
 # vertical model
-
-
-@dataclass(frozen=True)
-class SinkParams:
-    """Onboard copy of the plant's vertical model (defaults = the plant FMU defaults; the field
-    names are the plant's parameter names).
-
-    mass kg, rho kg/m³, g m/s², cda_closed m² (55 m/s terminal), cd_open -, area_open m²
-    (4.87 m/s open sink rate), inflation_s s, brake_min_fraction - (minimum sink rate as a
-    fraction of the open one), deploy_time s after the start when the deployment is scheduled
-    (the plant's rule; -1 = not known onboard, e.g. the settle or altitude rule), substeps: RK4
-    substeps per communication step, for the steps in which the drag area changes (inflation,
-    a known deployment inside the step); the other steps are integrated in closed form.
-    """
-
-    mass: float = 100.0
-    rho: float = 1.225
-    g: float = 9.81
-    cda_closed: float = 0.5294653
-    cd_open: float = 1.5
-    area_open: float = 45.0
-    inflation_s: float = 3.0
-    brake_min_fraction: float = 0.25
-    deploy_time: float = -1.0
-    substeps: int = 100
-
-    def __post_init__(self) -> None:
-        for name in ("mass", "rho", "g", "cda_closed", "cd_open", "area_open"):
-            value = getattr(self, name)
-            if not (np.isfinite(value) and value > 0):
-                raise ValueError(f"SinkParams.{name} must be finite and > 0, not {value!r}")
-        if self.cda_open <= self.cda_closed:
-            raise ValueError("SinkParams: cd_open * area_open must exceed cda_closed")
-        if not (np.isfinite(self.inflation_s) and self.inflation_s >= 0):
-            raise ValueError(f"SinkParams.inflation_s must be >= 0, not {self.inflation_s!r}")
-        if not 0 < self.brake_min_fraction <= 1:
-            raise ValueError("SinkParams.brake_min_fraction must be in (0, 1]")
-        dt = self.deploy_time
-        if not (dt == -1 or (np.isfinite(dt) and dt >= 0)):
-            raise ValueError(f"SinkParams.deploy_time must be -1 or >= 0, not {self.deploy_time!r}")
-        if int(self.substeps) != self.substeps or self.substeps < 1:
-            raise ValueError(f"SinkParams.substeps must be an integer >= 1, not {self.substeps!r}")
-
-    @property
-    def cda_open(self) -> float:
-        """Drag area of the open canopy without braking (m²)."""
-        return self.cd_open * self.area_open
-
-    @property
-    def v_open(self) -> float:
-        """Open-canopy sink rate (m/s), sqrt(2 m g / (rho Cd A)) = 4.871 at the defaults."""
-        return float(np.sqrt(2 * self.mass * self.g / (self.rho * self.cda_open)))
-
-    @property
-    def brake_max(self) -> float:
-        """Largest brake command (m/s): the sink rate falls to brake_min_fraction · v_open."""
-        return self.v_open * (1.0 - self.brake_min_fraction)
 
 
 def constant_drag_fall(vz0: np.ndarray, k: np.ndarray | float, g: float, t: float
@@ -582,34 +527,31 @@ class SelfLocConfig:
     """Parameters of the self-localization (validated once).
 
     kind "linear" | "unicycle"; dt s; gps_sigma_m m per axis; compass_sigma_rad rad;
-    wind_sigma_mps m/s per axis (white, held over the step: displacement sigma dt);
-    noise_fraction: actuator noise sigma as a fraction of each command bound; v_max m/s;
-    omega_max rad/s; p0_sigma_m m per axis (report: P = 3 I); p0_heading_sigma_rad rad;
-    sink: the onboard vertical model.
+    p0_sigma_m m per axis (report: P = 3 I); p0_heading_sigma_rad rad; model: the onboard
+    model (command bounds, actuator noise, the wind σ, white and held over the step, and the
+    vertical drag model); default the report's, of this kind.
     """
 
     kind: str
     dt: float = 1.0
     gps_sigma_m: float = 5.0 / 3.0
     compass_sigma_rad: float = 0.006
-    wind_sigma_mps: float = 1.0
-    noise_fraction: float = 0.1 / 3.0
-    v_max: float = 13.0
-    omega_max: float = np.pi / 6
     p0_sigma_m: float = float(np.sqrt(3.0))
     p0_heading_sigma_rad: float = 0.006
-    sink: SinkParams = field(default_factory=SinkParams)
+    model: OnboardModel | None = None
 
     def __post_init__(self) -> None:
         if self.kind not in ("linear", "unicycle"):
             raise ValueError(f"kind must be linear or unicycle, not {self.kind!r}")
-        positive = ("dt", "gps_sigma_m", "v_max", "omega_max", "p0_sigma_m")
-        for name in positive:
+        if self.model is None:
+            object.__setattr__(self, "model", OnboardModel(kind=self.kind))
+        if not isinstance(self.model, OnboardModel) or self.model.kind != self.kind:
+            raise ValueError(f"SelfLocConfig.model must be an OnboardModel of kind {self.kind}")
+        for name in ("dt", "gps_sigma_m", "p0_sigma_m"):
             value = getattr(self, name)
             if not (np.isfinite(value) and value > 0):
                 raise ValueError(f"SelfLocConfig.{name} must be finite and > 0, not {value!r}")
-        for name in ("compass_sigma_rad", "wind_sigma_mps", "noise_fraction",
-                     "p0_heading_sigma_rad"):  # fmt: skip
+        for name in ("compass_sigma_rad", "p0_heading_sigma_rad"):
             value = getattr(self, name)
             if not (np.isfinite(value) and value >= 0):
                 raise ValueError(f"SelfLocConfig.{name} must be finite and >= 0, not {value!r}")
@@ -617,8 +559,27 @@ class SelfLocConfig:
             for name in ("compass_sigma_rad", "p0_heading_sigma_rad"):
                 if getattr(self, name) <= 0:
                     raise ValueError(f"SelfLocConfig.{name} must be > 0 for the unicycle")
-        if not isinstance(self.sink, SinkParams):
-            raise ValueError("SelfLocConfig.sink must be a SinkParams")
+
+    # the model's values, under the names the filter equations use
+    @property
+    def v_max(self) -> float:
+        return self.model.v_max_mps
+
+    @property
+    def omega_max(self) -> float:
+        return self.model.omega_max_radps
+
+    @property
+    def noise_fraction(self) -> float:
+        return self.model.noise_fraction
+
+    @property
+    def wind_sigma_mps(self) -> float:
+        return self.model.wind_sigma_mps
+
+    @property
+    def sink(self) -> SinkParams:
+        return self.model.drag
 
     @property
     def n_state(self) -> int:

@@ -106,11 +106,18 @@ from __future__ import annotations
 import math
 import operator
 from dataclasses import dataclass, fields
+from typing import Any
 
 import numpy as np
 from shapely.geometry import Polygon
 
+from .model import OnboardModel
+
 __all__ = ["Cell", "CellConfig", "agent_cell", "believed_landed", "cells"]
+
+
+#: the report's onboard model: the defaults of a cell built without one
+_REPORT = OnboardModel()
 
 
 @dataclass(frozen=True)
@@ -120,18 +127,28 @@ class CellConfig:
     ``sensing_range_m`` R_s = R_c / 2 and ``vertical_sensing_range_m`` R_sv = R_cv / 2 follow.
     """
 
-    body_radius_m: float = 5.0  # δ, horizontal radius of the body
-    body_height_m: float = 10.0  # δ_z, height of the body (z_th of the code)
-    kappa: float = 3.0  # κ, coverage factor
+    body_radius_m: float = _REPORT.body_radius_m  # δ, horizontal radius of the body
+    body_height_m: float = _REPORT.body_height_m  # δ_z, height of the body (z_th of the code)
+    kappa: float = _REPORT.kappa  # κ, coverage factor
     comm_range_m: float = 50.0  # R_c
     vertical_range_m: float = 50.0  # R_cv
-    reach_m: float = 13.0  # s_i = v_max dt, largest horizontal move in one step
-    vertical_reach_m: float = 4.87  # s_z = open sink rate · dt (default for every agent)
+    reach_m: float = _REPORT.v_max_mps  # s_i = v_max dt, largest horizontal move in one step
+    vertical_reach_m: float = _REPORT.sink_open_mps  # s_z = open sink rate · dt (every agent)
     epsilon: float = 1e-2  # ε, guard of the projections and floor of R̃_s
     circle_points: int = 64  # vertices of the sensing-disc polygon
     #: landed agents (believed at or below landed_altitude_m + κ σ_z) are obstacles, not peers
     landed_obstacles: bool = False
-    landed_altitude_m: float = 0.5
+    landed_altitude_m: float = _REPORT.landed_altitude_m
+
+    @classmethod
+    def of(cls, model: OnboardModel, dt: float, **rest: Any) -> CellConfig:
+        """The cell of an agent flying ``model`` with a step of ``dt`` s: its body, κ and
+        landed rule, and the one-step reaches s = v_max dt and s_z = sink_open dt; ``rest``:
+        the other fields (ranges, ε, ...)."""
+        return cls(body_radius_m=model.body_radius_m, body_height_m=model.body_height_m,
+                   kappa=model.kappa, landed_altitude_m=model.landed_altitude_m,
+                   reach_m=model.v_max_mps * dt, vertical_reach_m=model.sink_open_mps * dt,
+                   **rest)  # fmt: skip
 
     def __post_init__(self) -> None:
         for f in fields(self):

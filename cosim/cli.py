@@ -90,6 +90,18 @@ def _cmd_validate(args: argparse.Namespace) -> int:
             f"  agent 0 initialized at its release point (z = {truth[2]:.1f} m), phase "
             f"{int(truth[7])} ({PHASES[int(truth[7])].replace('_', ' ')})",
         ]
+        from .master import place_release
+        from .onboard import model_for
+        from .randomness import generator
+
+        release = place_release(scenario, generator(scenario.run.seed, 0, "dispersion"))
+        report = model_for(scenario, checked, release)
+        m = report.model
+        lines.append(f"  onboard model: open sink {m.sink_open_mps:.4g} m/s, full brake "
+                     f"{m.sink_min_mps:.4g} m/s, speed {m.v_min_mps:g}..{m.v_max_mps:g} m/s, "
+                     f"turn {m.omega_max_radps:.4g} rad/s, response {m.response_s:g} s "
+                     f"({report.source.get('sink_open_mps', 'the report')})")  # fmt: skip
+        lines += [f"  warning: {w}" for w in report.warnings]
     if not args.quiet:
         print("\n".join(lines))
     return EXIT_OK
@@ -187,6 +199,8 @@ def _cmd_run(args: argparse.Namespace) -> int:
             log_path=user_path(args.out).resolve() if args.out else None,
             scenario_text=user_path(args.scenario).read_text(),
         )
+        for warning in result.warnings:
+            print(f"cosim run: warning: {warning}", file=sys.stderr)
         status, code = run_outcome(result, args.fail_on_collision)
         if args.metrics:
             path = user_path(args.metrics)

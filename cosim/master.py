@@ -22,13 +22,12 @@ from typing import Any, Protocol
 
 import numpy as np
 
-from controllers.direct import DirectGuidance
-
 from .build import ensure_fmu
 from .contract import KIND_INPUTS, OUTPUTS, WIND_INPUTS, ContractError, PhaseMap, check_contract
 from .environment import Events, Network, SensorFrame, Sensors, WindField
 from .fmu import FmuFile, PlantArray, PlantError
 from .landing import landing_errors
+from .onboard import ModelReport, build_blocks, model_for
 from .randomness import fmu_seed, generator
 from .safety import Encounter, SafetyMonitor
 from .scenario import Scenario, ScenarioError, to_ns
@@ -74,6 +73,8 @@ class RunResult:
     error: str | None = None
     encounters: list[Encounter] = field(default_factory=list)
     steps: int = 0
+    #: what the user should know of the run (e.g. an onboard model that differs from the plant)
+    warnings: list[str] = field(default_factory=list)
 
     @property
     def collided(self) -> bool:
@@ -259,13 +260,6 @@ class Plant:
         self.file.close()
 
 
-class _NoCommands:
-    """Guidance mode "none": zero commands (no steering, no braking)."""
-
-    def step(self, pos: np.ndarray, heading: np.ndarray, goals: Any = None) -> np.ndarray:
-        return np.zeros((len(pos), 3))
-
-
 class Master:
     """One run of a scenario: members, observers and the stepping algorithm."""
 
@@ -288,6 +282,8 @@ class Master:
         self.sensors = Sensors(scenario, run_index)
         self.network = Network(scenario, run_index)
         self.plant: Plant | None = None
+        self.model_report: ModelReport | None = None
+        self.model: Any = None  # controllers.model.OnboardModel, once the plant is known
         self.wind: WindField | None = None
         a = scenario.avoidance
         self.safety = SafetyMonitor(self.n, a.body_radius_m, a.body_height_m, a.near_miss_m)
@@ -298,81 +294,9 @@ class Master:
         self._self_sq = self._others_sq = 0.0
         self._self_count = self._others_count = 0
 
-    def _onboard(self, kind: str) -> DirectGuidance | _NoCommands:
-        if self.scenario.guidance.mode == "none":
-            return _NoCommands()
-        low = self.scenario.lowlevel
-        return DirectGuidance(kind=kind, target_xy=tuple(self.scenario.swarm.target_m),
-                              v_max=low.v_max_mps, omega_max=low.omega_max_radps, k_p=low.k_p,
-                              k_v=low.k_v, brake_altitude_m=low.brake_altitude_m)  # fmt: skip
-
-    def _localization(self, kind: str) -> Any:
-        """The onboard localization block, or None when [localization] enabled = false."""
-        s = self.scenario
-        if not s.localization.enabled:
-            return None
-        from controllers.localization import Localization, LocalizationConfig
-        from controllers.selfloc import SelfLocConfig, SinkParams
-
-        params = s.plant.parameters
-        sink_fields = SinkParams.__dataclass_fields__
-        sink = SinkParams(**{k: float(v) for k, v in params.items() if k in sink_fields})
-        selfloc = SelfLocConfig(
-            kind=kind, dt=s.run.step_s, gps_sigma_m=s.sensors.gps.sigma_m,
-            compass_sigma_rad=s.sensors.compass.sigma_rad, wind_sigma_mps=s.wind.sigma_mps,
-            noise_fraction=float(params.get("noise_fraction", 0.1 / 3)),
-            v_max=s.lowlevel.v_max_mps, omega_max=s.lowlevel.omega_max_radps,
-            p0_sigma_m=s.localization.p0_sigma_m, p0_heading_sigma_rad=s.sensors.compass.sigma_rad,
-            sink=sink,
-        )  # fmt: skip
-        cfg = LocalizationConfig(
-            selfloc=selfloc, rel_sigma_m=s.sensors.relative.sigma_m,
-            consensus_iterations=s.localization.consensus_iterations,
-            fusion=s.localization.fusion, drop_ratio=s.localization.drop_ratio,
-        )  # fmt: skip
-        rng = generator(s.run.seed, self.run_index, "controller")
-        x0 = self.truth[:, :3] + s.localization.p0_sigma_m * rng.standard_normal((self.n, 3))
-        x0[:, 2] = np.maximum(x0[:, 2], 0.0)
-        h0 = self.truth[:, 6] + s.sensors.compass.sigma_rad * rng.standard_normal(self.n)
-        return Localization(cfg, x0, h0)
-
-    def _guidance(self) -> Any:
-        """The guidance block (LQR + IK / same control / direct), or None for mode "none"."""
-        s = self.scenario
-        g = s.guidance
-        if g.mode == "none":
-            return None
-        from controllers.guidance import Guidance, GuidanceConfig
-
-        # the [guidance] keys are GuidanceConfig fields of the same names
-        return Guidance(GuidanceConfig(
-            **g.model_dump(), target_xy=tuple(s.swarm.target_m), dt=s.run.step_s,
-            sink_open_mps=s.lowlevel.sink_open_mps,
-        ))  # fmt: skip
-
-    def _avoidance(self, kind: str) -> Any:
-        """The avoidance and low-level block, or None when [avoidance] enabled = false."""
-        s = self.scenario
-        if not s.avoidance.enabled or s.guidance.mode == "none":
-            return None
-        from controllers.avoidance import Avoidance, AvoidanceConfig
-        from controllers.voronoi import CellConfig
-
-        a, low = s.avoidance, s.lowlevel
-        sink_open = low.sink_open_mps
-        cell = CellConfig(
-            body_radius_m=a.body_radius_m, body_height_m=a.body_height_m, kappa=a.kappa,
-            comm_range_m=s.sensors.relative.range_m,
-            vertical_range_m=s.sensors.relative.vertical_range_m,
-            reach_m=low.v_max_mps * s.run.step_s, vertical_reach_m=sink_open * s.run.step_s,
-            epsilon=a.epsilon_m, landed_obstacles=a.landed_obstacles,
-        )  # fmt: skip
-        return Avoidance(AvoidanceConfig(
-            kind=kind, cell=cell, dt=s.run.step_s, pdf_sigma_m=low.pdf_sigma_m, k_p=low.k_p,
-            k_v=low.k_v, v_max=low.v_max_mps, omega_max=low.omega_max_radps,
-            sink_open_mps=sink_open, sink_min_mps=low.sink_min_mps,
-            brake_altitude_m=low.brake_altitude_m, emergency=a.emergency, centroid=low.centroid,
-        ))  # fmt: skip
+    def _model(self) -> ModelReport:
+        """The onboard model of the run (cosim/onboard.py); its warnings are this run's."""
+        return model_for(self.scenario, self.plant, self.release, self.run_index)
 
     def _commands(self, onboard: Any, guidance: Any, avoidance: Any, localization: Any,
                   beliefs: Any, previous: np.ndarray | None
@@ -401,7 +325,7 @@ class Master:
         else:
             mean, cov, known = beliefs.mean, beliefs.cov, beliefs.known
         phase = self.truth[:, 7].astype(int)
-        sink = self.scenario.lowlevel.sink_open_mps - (0.0 if previous is None else previous[:, 2])
+        sink = self.model.sink_open_mps - (0.0 if previous is None else previous[:, 2])
         guided = guidance.step(self.t_ns / NS, phase, mean, known, sink, cov)
         if avoidance is None:
             return onboard.step(pos, heading, guided.goals), None, guided
@@ -452,16 +376,17 @@ class Master:
             self.plant = self.plant_factory(self.scenario, self.release, self.run_index)
             self.wind = WindField(self.scenario, self.events, own_turbulence=not self.plant.builtin,
                                   run_index=self.run_index)  # fmt: skip
-            onboard = self._onboard(self.plant.kind)
+            self.model_report = self._model()
+            self.model = self.model_report.model
             for obs in self.observers:
                 obs.start(self)
             self.truth = self.plant.truth()
             previous = self.truth[:, :3].copy()
             wind = np.zeros((self.n, 3))
             frame, links = self._environment(0, 0)
-            localization = self._localization(self.plant.kind)
-            avoidance = self._avoidance(self.plant.kind)
-            guidance = self._guidance()
+            blocks = build_blocks(self.scenario, self.model, self.truth, self.run_index)
+            onboard, localization = blocks.direct, blocks.localization
+            avoidance, guidance = blocks.avoidance, blocks.guidance
             beliefs = None
             commands, avoid, guided = self._commands(onboard, guidance, avoidance, localization,
                                                      None, None)  # fmt: skip
@@ -514,7 +439,9 @@ class Master:
             if self.plant is not None:
                 self.plant.close()
         result = RunResult(status=status, metrics=self.metrics(), error=error,
-                           encounters=list(self.safety.encounters), steps=self.k)  # fmt: skip
+                           encounters=list(self.safety.encounters), steps=self.k,
+                           warnings=list(self.model_report.warnings if self.model_report
+                                         else []))  # fmt: skip
         failed: BaseException | None = None
         for obs in self.observers:
             try:

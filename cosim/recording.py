@@ -218,7 +218,9 @@ class LogSetup:
     target: tuple[float, float]
     trail_len: int
     canopy_radius_m: float
+    kappa: float  # the onboard model's coverage factor: the drawn covariance ellipses are κσ
     run_metadata: dict[str, str]  # the "cosim.run" record
+    onboard_metadata: dict[str, str]  # the "cosim.onboard" record: the onboard model
     fmu_versions: dict[str, str]  # the plant's part of "cosim.versions"
     attachments: tuple[tuple[str, str, bytes], ...]  # name, media type, data (at log time 0)
 
@@ -240,8 +242,9 @@ class LogSetup:
             kind=master.plant.kind if master.plant else "linear",
             origin=tuple(s.swarm.origin_lla), target=tuple(float(v) for v in s.swarm.target_m),
             trail_len=max(1, round(s.record.trail_s / s.run.step_s / decimation)),
-            canopy_radius_m=s.avoidance.body_radius_m,
-            run_metadata=run_meta, fmu_versions=_fmu_versions(master),
+            canopy_radius_m=master.model.body_radius_m, kappa=master.model.kappa,
+            run_metadata=run_meta, onboard_metadata=master.model_report.metadata(),
+            fmu_versions=_fmu_versions(master),
             attachments=tuple(attachments),
         )  # fmt: skip
 
@@ -414,6 +417,7 @@ class LogWriter:
         self.recorder = Recorder(setup.path)
         try:
             self.recorder.add_metadata("cosim.run", setup.run_metadata)
+            self.recorder.add_metadata("cosim.onboard", setup.onboard_metadata)
             # looked up here, in the writer process when there is one (about 5 ms)
             versions = {**_package_versions(), **setup.fmu_versions}
             self.recorder.add_metadata("cosim.versions", versions)
@@ -471,7 +475,7 @@ class LogWriter:
             self_post = np.einsum("iik->ik", b.mean)
             self._write_estimates(rec, t, truth, b, self_post)
             if "scene" in self.groups:
-                rings = ellipse_rings(self_post, b.self_post_cov[:, :2, :2], 3.0, 24)
+                rings = ellipse_rings(self_post, b.self_post_cov[:, :2, :2], self.setup.kappa, 24)
                 extra = [
                     (f"{name}/ellipse",
                      line_entity_bytes(f"{name}/ellipse", t, ring, ELLIPSE_COLOR))

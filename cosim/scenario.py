@@ -346,8 +346,6 @@ class GuidanceSection(_Section):
 
 class LowLevelSection(_Section):
     brake_altitude_m: NonNegative = Field(100.0, description="full landing brake below this")
-    v_max_mps: Positive = 13.0
-    omega_max_radps: Positive = math.pi / 6
     k_v: Positive = Field(1.0, description="unicycle forward-speed gain (report eq. 10)")
     k_p: Positive = Field(1.0, description="linear gain, k_p <= 1/dt (report eq. 22)")
     pdf_sigma_m: Positive = Field(
@@ -359,8 +357,37 @@ class LowLevelSection(_Section):
         "goal: the goal itself when the cell contains it; closest: the cell's point closest to "
         "the goal (experimental: both collide in dense landings)",
     )
-    sink_open_mps: Positive = Field(4.871, description="open-canopy sink rate (for eq. 9)")
-    sink_min_mps: Positive = Field(1.218, description="minimum sink rate, full brake")
+
+
+class OnboardSection(_Section):
+    """What the onboard software believes about its plant, where the plant does not say it
+    itself (cosim/onboard.py): unset values come from the built-in FMU's parameters, from the
+    probe (identify), or the report's."""
+
+    identify: bool = Field(
+        False, description="fly a probe instance of the FMU before the run and take the sink "
+        "rates, bounds and response time it shows"
+    )
+    mismatch: Literal["warn", "allow"] = Field(
+        "warn", description="warn when a declared value is more than 10 % off the plant's own"
+    )
+    sink_open_mps: Positive | None = Field(None, description="open-canopy sink rate")
+    sink_min_mps: Positive | None = Field(None, description="sink rate at full brake")
+    v_max_mps: Positive | None = Field(None, description="largest forward (horizontal) speed")
+    omega_max_radps: Positive | None = Field(None, description="largest turn rate (unicycle)")
+    v_min_mps: NonNegative | None = Field(None, description="smallest forward speed (unicycle)")
+    response_s: NonNegative | None = Field(None, description="time constant of the commands")
+    noise_fraction: NonNegative | None = Field(
+        None, description="actuator noise σ as a fraction of each command bound"
+    )
+    wind_sigma_mps: NonNegative | None = Field(
+        None, description="the wind σ the onboard software assumes (default [wind] sigma_mps)"
+    )
+
+
+#: keys that moved out of a section, and where to
+MOVED = {("lowlevel", k): f"onboard.{k}" for k in ("sink_open_mps", "sink_min_mps", "v_max_mps",
+                                                    "omega_max_radps")}  # fmt: skip
 
 
 TopicGroup = Literal[
@@ -421,6 +448,7 @@ class Scenario(_Section):
     avoidance: AvoidanceSection = AvoidanceSection()
     guidance: GuidanceSection = GuidanceSection()
     lowlevel: LowLevelSection = LowLevelSection()
+    onboard: OnboardSection = OnboardSection()
     record: RecordSection = RecordSection()
     events: list[EventSection] = Field(default_factory=list)
     #: folder that relative paths are resolved against (not a TOML key)
@@ -594,6 +622,9 @@ def _problems(errors: list[dict[str, Any]]) -> list[str]:
 def _describe(error: dict[str, Any]) -> str:
     key = _key(error)
     value = error.get("input")
+    if error["type"] == "extra_forbidden" and tuple(map(str, error["loc"])) in MOVED:
+        return (f"{key}: moved to {MOVED[tuple(map(str, error['loc']))]} (the onboard model; "
+                "for the built-in plants it comes from the FMU's parameters)")
     if error["type"] == "extra_forbidden":
         parent = [p for p in error["loc"][:-1]]
         choices = _fields_at(parent)

@@ -435,7 +435,7 @@ def cross_entity_bytes(entity_id: str, t_ns: int, center: ArrayLike | None, half
     return _line_entity_bytes(entity_id, t_ns, pts, color, _LINE_LIST)
 
 
-def ellipse_rings(centers: ArrayLike, covs: ArrayLike, kappa: float = 3.0,
+def ellipse_rings(centers: ArrayLike, covs: ArrayLike, kappa: float,
                   n_points: int = 32) -> NDArray[np.float64]:  # fmt: skip
     """Closed horizontal ``kappa``-sigma contours of N covariances, vectorized.
 
@@ -517,7 +517,7 @@ def ellipse_entity(
     entity_id: str,
     center: ArrayLike,
     cov: ArrayLike,
-    kappa: float = 3.0,
+    kappa: float,
     color: RGBA = (1.0, 1.0, 1.0, 0.8),
     *,
     n_points: int = 64,

@@ -23,6 +23,7 @@ from scipy.optimize import minimize_scalar
 from scipy.stats import chi2
 from scipy.stats import t as student_t
 
+from controllers.model import OnboardModel
 from controllers.selfloc import (
     PHASE_LANDED,
     PHASE_OPEN,
@@ -97,7 +98,7 @@ def monte_carlo(kind: str, runs: int, steps: int, gps_prob: float, seed: int,
     plant = PlantArray(file, OUTPUTS, INPUTS[kind], params)
     try:
         sink = SinkParams(inflation_s=inflation_s, deploy_time=deploy_time if known_deploy else -1)
-        cfg = SelfLocConfig(kind=kind, sink=sink)
+        cfg = SelfLocConfig(kind=kind, model=OnboardModel(kind=kind, drag=sink))
         truth = plant.read().copy()
         est = truth[:, :3] + cfg.p0_sigma_m * rng.standard_normal((m, 3))
         est_h = wrap_angle(truth[:, 6] + cfg.p0_heading_sigma_rad * rng.standard_normal(m))
@@ -349,8 +350,9 @@ def test_noise_free_prediction_matches_the_plant(kind):
                    inflation_s=3.0, noise_fraction=0.0, wind_sigma=0.0)]  # fmt: skip
     plant = PlantArray(file, OUTPUTS, INPUTS[kind][:3], params)
     try:
-        cfg = SelfLocConfig(kind=kind, noise_fraction=0.0, wind_sigma_mps=0.0,
-                            sink=SinkParams(deploy_time=2.0))  # fmt: skip
+        cfg = SelfLocConfig(kind=kind, model=OnboardModel(
+            kind=kind, noise_fraction=0.0, wind_sigma_mps=0.0, drag=SinkParams(deploy_time=2.0)
+        ))  # fmt: skip
         truth = plant.read().copy()
         sl = SelfLocalization(cfg, truth[:, :3], truth[:, 6])
         for k in range(30):
@@ -406,8 +408,9 @@ def test_commands_act_only_while_open(inflation_s, moved):
     """Deployment at t = 0 (known): the canopy opens at t = inflation_s. A 10 m/s command over
     the first step moves the agent only for the part of the step after the opening (none for
     an opening on the communication point: the plant's phase-2 rule)."""
-    cfg = SelfLocConfig(kind="linear", wind_sigma_mps=0.0,
-                        sink=SinkParams(deploy_time=0.0, inflation_s=inflation_s))  # fmt: skip
+    drag = SinkParams(deploy_time=0.0, inflation_s=inflation_s)
+    cfg = SelfLocConfig(kind="linear", model=OnboardModel(kind="linear", wind_sigma_mps=0.0,
+                                                          drag=drag))  # fmt: skip
     sl = SelfLocalization(cfg, np.zeros((1, 3)), np.zeros(1))
     before = np.array([PHASE_OPEN if inflation_s == 0 else 1])
     sl.predict(np.array([[10.0, 0.0, 0.0]]), before, np.array([PHASE_OPEN]))

@@ -38,11 +38,23 @@ CASES: dict[str, tuple[str, list[str]]] = {
 #: wall time is the machine's, not the run's
 NOT_COMPARED = {"wall_s"}
 
+#: what the onboard software believed before the onboard model (cosim/onboard.py) derived it
+#: from the FMU's parameters: the report's rounded 4.871 / 1.218 m/s, and 0.1 / 3 for the
+#: actuator noise (the FMU's own start value is 0.0333333333333333). The wiring itself must
+#: change nothing: with these beliefs declared, every metric is bit-identical.
+BELIEFS_BEFORE = ["onboard.sink_open_mps=4.871", "onboard.sink_min_mps=1.218"]
+#: ... and the noise, where the scenario leaves the FMU's (table1.toml sets it to 0: then the
+#: onboard software believed 0 before as now)
+NOISE_BEFORE = f"onboard.noise_fraction={0.1 / 3!r}"
+
 
 def metrics(name: str) -> dict:
     scenario, overrides = CASES[name]
-    s = load_scenario(ROOT / "scenarios" / f"{scenario}.toml", ["record.enabled=false",
-                                                                 *overrides])  # fmt: skip
+    path = ROOT / "scenarios" / f"{scenario}.toml"
+    beliefs = list(BELIEFS_BEFORE)
+    if "noise_fraction" not in load_scenario(path).plant.parameters:
+        beliefs.append(NOISE_BEFORE)
+    s = load_scenario(path, ["record.enabled=false", *beliefs, *overrides])
     result = run(s)
     assert result.status == "ok", result.error
     return {k: v for k, v in result.metrics.items() if k not in NOT_COMPARED}

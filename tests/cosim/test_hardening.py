@@ -150,19 +150,20 @@ def test_a_crash_in_the_plant_says_so_and_the_next_run_cleans_up(tmp_path, test_
     """A segfault inside fmi2DoStep kills the run's process (no isolation here): the writer
     process finishes the log and says what happened; the extraction folder the dead process
     left is removed by the next run."""
-    before = _extractions()
     path = _scenario(tmp_path, test_fmu("faulty"), params="crash_at_s = 20.0")
     out = tmp_path / "crash.mcap"
-    proc = subprocess.run([sys.executable, "-m", "cosim.cli", "run", str(path), "--out",
-                           str(out), "--quiet"], cwd=ROOT, capture_output=True, text=True,
-                          timeout=300)  # fmt: skip
+    proc = subprocess.Popen([sys.executable, "-m", "cosim.cli", "run", str(path), "--out",
+                             str(out), "--quiet"], cwd=ROOT, stdout=subprocess.PIPE,
+                            stderr=subprocess.PIPE, text=True)  # fmt: skip
+    _, stderr = proc.communicate(timeout=300)
     assert proc.returncode == -signal.SIGSEGV
-    assert "a crash inside the plant FMU" in proc.stderr and str(out) in proc.stderr
+    assert "a crash inside the plant FMU" in stderr and str(out) in stderr
     with out.open("rb") as f:
         reader = make_reader(f)
         meta = {m.name: m.metadata for m in reader.iter_metadata()}
     assert meta["cosim.recording"]["status"] == "aborted"
-    left = _extractions() - before
+    # its own folders (other processes on this machine may be extracting FMUs right now)
+    left = {d for d in _extractions() if d.name.startswith(f"{EXTRACT_PREFIX}{proc.pid}-")}
     assert left, "the crashed run left its extraction folder (this test needs one)"
     assert main(["run", str(QUICK), "--no-record", "--quiet", "--set", "run.end_s=5"]) == 0
     assert not any(d.exists() for d in left)

@@ -747,9 +747,9 @@ def test_ellipse_points_lie_on_the_kappa_sigma_contour():
         np.testing.assert_allclose(mahalanobis2, 9.0, rtol=0.0, atol=1e-9)
         np.testing.assert_allclose(pts[:, 2], center[2])
     with pytest.raises(ValueError, match="semi-definite"):
-        scene.ellipse_entity("e", (0, 0, 0), [[1.0, 0.0], [0.0, -1.0]])
+        scene.ellipse_entity("e", (0, 0, 0), [[1.0, 0.0], [0.0, -1.0]], 3.0)
     with pytest.raises(ValueError, match="symmetric"):
-        scene.ellipse_entity("e", (0, 0, 0), [[1.0, 0.5], [0.0, 1.0]])
+        scene.ellipse_entity("e", (0, 0, 0), [[1.0, 0.5], [0.0, 1.0]], 3.0)
 
 
 def test_frame_transforms_rotate_by_heading():

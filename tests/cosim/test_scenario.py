@@ -90,9 +90,8 @@ def test_defaults_reproduce_the_report(tmp_path):
     assert s.sensors.relative.range_m == 50 and s.network.range_m == 50
     assert s.wind.sigma_mps == 1.0 and s.wind.tau_s == 0.0
     assert s.avoidance.body_radius_m == 5 and s.avoidance.body_height_m == 10
-    assert s.lowlevel.v_max_mps == 13 and s.lowlevel.omega_max_radps == pytest.approx(
-        0.5236, abs=1e-4
-    )
+    # the plant's constants are not scenario keys: the onboard model takes them from the FMU
+    assert all(getattr(s.onboard, k) is None for k in ("sink_open_mps", "v_max_mps"))
 
 
 def test_validate_ok(tmp_path, capsys):

@@ -1,0 +1,254 @@
+"""The wiring layer (DESIGN §4, "Onboard model"): the onboard model of the plant and every
+onboard block, built from the scenario in one place and one way.
+
+**The onboard model** (:class:`controllers.model.OnboardModel`) is what the onboard software
+believes about its parachute. It is built once per run and handed to every block:
+
+- built-in plants: from the FMU's own parameters (their start values in its model description,
+  after ``[plant.parameters]``): the open sink rate sqrt(2 m g / (ρ Cd A)), the braked one
+  (``brake_min_fraction`` of it), the command bounds ``v_max`` / ``omega_max``, the actuator
+  noise, and the drag model of the filters;
+- a third-party FMU: what ``[onboard]`` declares; with ``onboard.identify = true``, what a probe
+  instance of the FMU shows (:mod:`cosim.identify`); otherwise the report's values, with a
+  warning that says so;
+- every run: the wind σ of ``[wind]`` (unless ``onboard.wind_sigma_mps`` says otherwise), the
+  body size and κ of ``[avoidance]``.
+
+A value declared in ``[onboard]`` wins; where it differs by more than 10 % from the plant's own
+(the FMU's parameters, or the probe), a warning names both, unless ``onboard.mismatch =
+"allow"`` (to study a model mismatch on purpose).
+
+**The blocks** are built field by field from the scenario's sections: a config field takes the
+value of the section key of the same name (``[guidance]`` for the guidance, ``[lowlevel]`` and
+``[avoidance]`` for the avoidance, ...), the few keys named otherwise in the scenario are given
+explicitly here, and the onboard model goes whole. Nothing is copied by hand field by field.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+from collections.abc import Mapping
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+
+from controllers.model import OnboardModel, SinkParams
+
+from .randomness import generator
+from .scenario import Scenario
+
+__all__ = ["ModelReport", "Onboard", "onboard_model", "model_for", "build_blocks", "config_of"]
+
+#: a declared value further than this (relative) from the plant's own gives a warning
+MISMATCH = 0.10
+
+#: the OnboardModel fields that [onboard] may declare
+DECLARABLE = ("sink_open_mps", "sink_min_mps", "v_max_mps", "omega_max_radps", "v_min_mps",
+              "response_s", "noise_fraction", "wind_sigma_mps")  # fmt: skip
+
+
+@dataclass
+class ModelReport:
+    """Where each value of the onboard model came from, and the warnings about it."""
+
+    model: OnboardModel
+    source: dict[str, str] = field(default_factory=dict)  # field -> "fmu" | "onboard" | ...
+    warnings: list[str] = field(default_factory=list)
+    identified: dict[str, float] = field(default_factory=dict)
+
+    def metadata(self) -> dict[str, str]:
+        """For the log's ``cosim.onboard`` metadata record: every value and its source."""
+        out = {}
+        for f in dataclasses.fields(self.model):
+            value = getattr(self.model, f.name)
+            if f.name == "drag":
+                value = dataclasses.asdict(value)
+            out[f.name] = f"{value} ({self.source.get(f.name, 'default')})"
+        for key, value in self.identified.items():
+            out[f"identified.{key}"] = repr(value)
+        if self.warnings:
+            out["warnings"] = " | ".join(self.warnings)
+        return out
+
+
+def _drag_for(sink_open: float, sink_min: float, base: SinkParams) -> SinkParams:
+    """A drag model with ``base``'s mass and air whose open canopy sinks at ``sink_open`` and
+    whose full brake at ``sink_min`` (for a plant known by its sink rates alone)."""
+    area = 2 * base.mass * base.g / (base.rho * base.cd_open * sink_open**2)
+    cda_closed = min(base.cda_closed, 0.5 * base.cd_open * area)
+    return dataclasses.replace(base, area_open=area, cda_closed=cda_closed,
+                               brake_min_fraction=sink_min / sink_open)  # fmt: skip
+
+
+def fmu_parameters(variables: Mapping[str, Any], scenario: Scenario) -> dict[str, float]:
+    """The plant's parameters as the run sets them: start values, after [plant.parameters]."""
+    out: dict[str, float] = {}
+    for name, var in variables.items():
+        if var.causality == "parameter" and var.start is not None:
+            try:
+                out[name] = float(var.start)
+            except ValueError:
+                continue
+    out.update({k: float(v) for k, v in scenario.plant.parameters.items()})
+    return out
+
+
+def onboard_model(scenario: Scenario, kind: str, parameters: Mapping[str, float] | None,
+                  identified: Mapping[str, float] | None = None) -> ModelReport:  # fmt: skip
+    """The onboard model of a run.
+
+    parameters : the built-in plant's parameter values (:func:`fmu_parameters`); None for a
+        third-party FMU. identified : what the probe measured (:mod:`cosim.identify`).
+    """
+    report_default = OnboardModel(kind=kind)
+    own: dict[str, float] = {}  # the plant's own values, with their source
+    source: dict[str, str] = {}
+    drag = report_default.drag
+    if parameters is not None:  # built-in: its parameters are the truth of its model
+        names = {f.name for f in dataclasses.fields(SinkParams)}
+        drag = SinkParams(**{k: v for k, v in parameters.items() if k in names and k != "substeps"})
+        own = {"sink_open_mps": drag.v_open, "sink_min_mps": drag.brake_min_fraction * drag.v_open,
+               "v_max_mps": parameters["v_max"], "noise_fraction": parameters["noise_fraction"]}
+        if "omega_max" in parameters:
+            own["omega_max_radps"] = parameters["omega_max"]
+        source.update(dict.fromkeys(own, "fmu parameters"))
+        source["drag"] = "fmu parameters"
+    elif identified:
+        own = {k: v for k, v in identified.items() if k in DECLARABLE}
+        source.update(dict.fromkeys(own, "identified"))
+    declared = {k: getattr(scenario.onboard, k) for k in DECLARABLE
+                if getattr(scenario.onboard, k) is not None}  # fmt: skip
+    warnings = []
+    for key, value in declared.items():
+        if key in own and not _close(value, own[key]) and scenario.onboard.mismatch == "warn":
+            warnings.append(
+                f"onboard.{key} = {value:g} differs from the plant's {own[key]:g} "
+                f"({source[key]}) by more than {MISMATCH:.0%}; the onboard software flies with "
+                f"{value:g} (onboard.mismatch = \"allow\" silences this)"
+            )
+    values = {**own, **declared}
+    source.update(dict.fromkeys(declared, "[onboard]"))
+    if parameters is None and not own and not declared:
+        r = report_default
+        warnings.append(
+            f"the onboard model of this third-party plant is the report's ({r.sink_open_mps:g} "
+            f"m/s open sink, {r.v_max_mps:g} m/s, {r.omega_max_radps:g} rad/s): declare it in "
+            "[onboard] or set onboard.identify = true"
+        )
+    if parameters is None and ("sink_open_mps" in values or "sink_min_mps" in values):
+        drag = _drag_for(values.get("sink_open_mps", report_default.sink_open_mps),
+                         values.get("sink_min_mps", report_default.sink_min_mps),
+                         report_default.drag)  # fmt: skip
+        source["drag"] = "scaled to the sink rates"
+    if "wind_sigma_mps" not in values:
+        values["wind_sigma_mps"] = scenario.wind.sigma_mps
+        source["wind_sigma_mps"] = "[wind]"
+    a = scenario.avoidance
+    values.update(body_radius_m=a.body_radius_m, body_height_m=a.body_height_m, kappa=a.kappa)
+    source.update(body_radius_m="[avoidance]", body_height_m="[avoidance]", kappa="[avoidance]")
+    model = OnboardModel(kind=kind, drag=drag, **values)
+    return ModelReport(model, source, warnings, dict(identified or {}))
+
+
+def model_for(scenario: Scenario, plant: Any, release: np.ndarray,
+              run_index: int = 0) -> ModelReport:  # fmt: skip
+    """The onboard model of a run on ``plant`` (a cosim.master.Plant, open or closed): from
+    the built-in FMU's parameters; for a third-party FMU from [onboard], and from the probe
+    when ``onboard.identify`` is set."""
+    variables = getattr(getattr(plant, "file", None), "variables", None)
+    parameters = fmu_parameters(variables, scenario) if plant.builtin and variables else None
+    identified = None
+    if not plant.builtin and scenario.onboard.identify:
+        from .identify import identify
+
+        identified = identify(scenario, release, run_index)
+    return onboard_model(scenario, plant.kind, parameters, identified)
+
+
+def _close(a: float, b: float) -> bool:
+    return math.isclose(a, b, rel_tol=MISMATCH, abs_tol=1e-9)
+
+
+# ---------------------------------------------------------------- the blocks
+
+
+def config_of(cls: type, *sections: Any, **explicit: Any) -> Any:
+    """An instance of the dataclass ``cls`` whose fields take, by name, ``explicit`` values
+    first, then the keys of the scenario ``sections`` (pydantic models or mappings), then the
+    class's defaults. Two sections that both hold a field must agree on it."""
+    names = {f.name for f in dataclasses.fields(cls) if f.init}
+    unknown = set(explicit) - names
+    if unknown:
+        raise TypeError(f"{cls.__name__} has no field(s) {sorted(unknown)}")
+    values = dict(explicit)
+    for section in sections:
+        data = section.model_dump() if hasattr(section, "model_dump") else dict(section)
+        for key in names & set(data) - set(explicit):
+            if key in values and values[key] != data[key]:
+                raise ValueError(f"{cls.__name__}.{key}: two sections disagree "
+                                 f"({values[key]!r}, {data[key]!r})")  # fmt: skip
+            values[key] = data[key]
+    return cls(**values)
+
+
+@dataclass
+class Onboard:
+    """The onboard blocks of a run (None where switched off)."""
+
+    model: OnboardModel
+    direct: Any  # controllers.direct.DirectGuidance, or the no-command block of mode "none"
+    localization: Any = None
+    guidance: Any = None
+    avoidance: Any = None
+
+
+class NoCommands:
+    """Guidance mode "none": zero commands (no steering, no braking)."""
+
+    def step(self, pos: np.ndarray, heading: np.ndarray, goals: Any = None) -> np.ndarray:
+        return np.zeros((len(pos), 3))
+
+
+def build_blocks(scenario: Scenario, model: OnboardModel, truth: np.ndarray,
+                 run_index: int = 0) -> Onboard:  # fmt: skip
+    """Every onboard block of ``scenario``, flying ``model``; ``truth`` (N, 8) at the start
+    (the localization starts from it, perturbed by its initial uncertainty)."""
+    from controllers.avoidance import Avoidance, AvoidanceConfig
+    from controllers.direct import DirectGuidance
+    from controllers.guidance import Guidance, GuidanceConfig
+    from controllers.localization import Localization, LocalizationConfig
+    from controllers.selfloc import SelfLocConfig
+    from controllers.voronoi import CellConfig
+
+    s = scenario
+    kind, dt, target = model.kind, s.run.step_s, tuple(s.swarm.target_m)
+    mode = s.guidance.mode
+    direct = (NoCommands() if mode == "none" else
+              config_of(DirectGuidance, s.lowlevel, kind=kind, target_xy=target, model=model))
+    out = Onboard(model=model, direct=direct)
+    if s.localization.enabled:
+        selfloc = config_of(SelfLocConfig, s.localization, kind=kind, dt=dt, model=model,
+                            gps_sigma_m=s.sensors.gps.sigma_m,
+                            compass_sigma_rad=s.sensors.compass.sigma_rad,
+                            p0_heading_sigma_rad=s.sensors.compass.sigma_rad)  # fmt: skip
+        cfg = config_of(LocalizationConfig, s.localization, selfloc=selfloc,
+                        rel_sigma_m=s.sensors.relative.sigma_m)  # fmt: skip
+        rng = generator(s.run.seed, run_index, "controller")
+        n = len(truth)
+        x0 = truth[:, :3] + s.localization.p0_sigma_m * rng.standard_normal((n, 3))
+        x0[:, 2] = np.maximum(x0[:, 2], 0.0)
+        h0 = truth[:, 6] + s.sensors.compass.sigma_rad * rng.standard_normal(n)
+        out.localization = Localization(cfg, x0, h0)
+    if mode != "none":
+        out.guidance = Guidance(config_of(GuidanceConfig, s.guidance, target_xy=target, dt=dt,
+                                          model=model))  # fmt: skip
+    if s.avoidance.enabled and mode != "none":
+        cell = CellConfig.of(model, dt, comm_range_m=s.sensors.relative.range_m,
+                             vertical_range_m=s.sensors.relative.vertical_range_m,
+                             epsilon=s.avoidance.epsilon_m,
+                             landed_obstacles=s.avoidance.landed_obstacles)  # fmt: skip
+        out.avoidance = Avoidance(config_of(AvoidanceConfig, s.lowlevel, s.avoidance, kind=kind,
+                                            cell=cell, dt=dt, model=model))  # fmt: skip
+    return out
