@@ -19,7 +19,10 @@ import numpy as np
 from scipy.spatial import cKDTree
 
 from controllers.localization import Localization, LocalizationConfig
+from controllers.model import OnboardModel
 from controllers.selfloc import SelfLocConfig
+
+SINK_OPEN_MPS = OnboardModel().sink_open_mps
 
 
 def swarm(n: int, rng: np.random.Generator) -> np.ndarray:
@@ -41,7 +44,7 @@ def time_localization(n: int, steps: int, kind: str = "unicycle") -> float:
     for _ in range(steps):
         dxy = 3.0 * np.column_stack([np.cos(heading), np.sin(heading)])
         pos[:, :2] += dxy + rng.normal(0, 1.0, (n, 2))
-        pos[:, 2] -= 4.87
+        pos[:, 2] -= SINK_OPEN_MPS
         heading = (heading + 0.05 + np.pi) % (2 * np.pi) - np.pi
         gps = pos + rng.normal(0, 5 / 3, (n, 3))
         compass = heading + rng.normal(0, 0.006, n)

@@ -228,7 +228,7 @@ def _sigma_z(cov: np.ndarray) -> np.ndarray:
 
 
 def believed_landed(z: np.ndarray, cov: np.ndarray | None, altitude_m: float,
-                    kappa: float = 3.0) -> np.ndarray:  # fmt: skip
+                    kappa: float) -> np.ndarray:  # fmt: skip
     """Which beliefs put their agent on the ground: ``z ≤ altitude_m + κ σ_z``.
 
     z : (...) believed altitudes, m; cov : (..., 3, 3) their covariances, m² (None: σ_z = 0).

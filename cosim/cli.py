@@ -101,6 +101,7 @@ def _cmd_validate(args: argparse.Namespace) -> int:
                      f"{m.sink_min_mps:.4g} m/s, speed {m.v_min_mps:g}..{m.v_max_mps:g} m/s, "
                      f"turn {m.omega_max_radps:.4g} rad/s, response {m.response_s:g} s "
                      f"({report.source.get('sink_open_mps', 'the report')})")  # fmt: skip
+        lines += [f"  {n}" for n in report.notes]
         lines += [f"  warning: {w}" for w in report.warnings]
     if not args.quiet:
         print("\n".join(lines))
@@ -199,6 +200,8 @@ def _cmd_run(args: argparse.Namespace) -> int:
             log_path=user_path(args.out).resolve() if args.out else None,
             scenario_text=user_path(args.scenario).read_text(),
         )
+        for note in result.notes:
+            print(f"cosim run: {note}", file=sys.stderr)
         for warning in result.warnings:
             print(f"cosim run: warning: {warning}", file=sys.stderr)
         status, code = run_outcome(result, args.fail_on_collision)

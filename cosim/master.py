@@ -75,6 +75,7 @@ class RunResult:
     steps: int = 0
     #: what the user should know of the run (e.g. an onboard model that differs from the plant)
     warnings: list[str] = field(default_factory=list)
+    notes: list[str] = field(default_factory=list)  # e.g. the identified onboard model
 
     @property
     def collided(self) -> bool:
@@ -441,7 +442,9 @@ class Master:
         result = RunResult(status=status, metrics=self.metrics(), error=error,
                            encounters=list(self.safety.encounters), steps=self.k,
                            warnings=list(self.model_report.warnings if self.model_report
-                                         else []))  # fmt: skip
+                                         else []),
+                           notes=list(self.model_report.notes if self.model_report
+                                      else []))  # fmt: skip
         failed: BaseException | None = None
         for obs in self.observers:
             try:

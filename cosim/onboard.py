@@ -57,6 +57,7 @@ class ModelReport:
     source: dict[str, str] = field(default_factory=dict)  # field -> "fmu" | "onboard" | ...
     warnings: list[str] = field(default_factory=list)
     identified: dict[str, float] = field(default_factory=dict)
+    notes: list[str] = field(default_factory=list)  # what the user is told, not warned of
 
     def metadata(self) -> dict[str, str]:
         """For the log's ``cosim.onboard`` metadata record: every value and its source."""
@@ -149,7 +150,11 @@ def onboard_model(scenario: Scenario, kind: str, parameters: Mapping[str, float]
     values.update(body_radius_m=a.body_radius_m, body_height_m=a.body_height_m, kappa=a.kappa)
     source.update(body_radius_m="[avoidance]", body_height_m="[avoidance]", kappa="[avoidance]")
     model = OnboardModel(kind=kind, drag=drag, **values)
-    return ModelReport(model, source, warnings, dict(identified or {}))
+    report = ModelReport(model, source, warnings, dict(identified or {}))
+    if identified:
+        report.notes.append("identified by the probe: " + ", ".join(
+            f"{k} = {v:.4g}" for k, v in identified.items()))  # fmt: skip
+    return report
 
 
 def model_for(scenario: Scenario, plant: Any, release: np.ndarray,

@@ -30,9 +30,14 @@ from pydantic import (
     model_validator,
 )
 
+from controllers.model import OnboardModel
+
 __all__ = ["Scenario", "ScenarioError", "load_scenario", "apply_overrides", "to_ns"]
 
 NS_PER_S = 1_000_000_000
+
+#: the report's onboard model: the defaults of [avoidance]'s body and κ
+_REPORT = OnboardModel()
 
 
 class ScenarioError(ValueError):
@@ -268,7 +273,8 @@ class AvoidanceSection(_Section):
         description="Voronoi cells and motion prediction; false: "
         "the direct guidance flies straight at the goal (comparisons)",
     )
-    kappa: NonNegative = Field(3.0, description="coverage factor of the uncertainty margins")
+    kappa: NonNegative = Field(_REPORT.kappa,
+                               description="coverage factor of the uncertainty margins")
     epsilon_m: Positive = Field(1e-2, description="small guard distance of the cell margins")
     emergency: bool = Field(True, description="the emergency rule of report §IV-E.4")
     landed_obstacles: bool = Field(
@@ -276,8 +282,9 @@ class AvoidanceSection(_Section):
         description="a landed agent is an obstacle (keep out of its body) rather than a peer "
         "(the bisector, with the one-step shift); false: the report's cells",
     )
-    body_radius_m: Positive = Field(5.0, description="horizontal radius δ of a parachute")
-    body_height_m: Positive = Field(10.0, description="height δ_z of a parachute")
+    body_radius_m: Positive = Field(_REPORT.body_radius_m,
+                                    description="horizontal radius δ of a parachute")
+    body_height_m: Positive = Field(_REPORT.body_height_m, description="height δ_z of a parachute")
     near_miss_m: NonNegative = Field(
         5.0, description="a near miss: within this margin of a collision, both ways"
     )

@@ -3,6 +3,8 @@
 
 * ``faulty``: FaultyChute, LinearChute plus injected faults (error, fatal, NaN, crash, hang).
 * ``renamed``: RenamedChute, LinearChute exposing the contract under other variable names.
+* ``sluggish``: SluggishChute, UnicycleChute with a 5.6 m/s open sink rate, a minimum forward
+  speed and a first-order command lag (the onboard model's identification).
 * ``vendor``: VendorChute, UnicycleChute as another tool's plant: its own names, units and
   descriptions, and a flight mode numbered 10/20/30/40 (the plant swap as a new user does it).
 """
@@ -25,6 +27,11 @@ TEST_FMUS: dict[str, tuple[str, str]] = {
     "renamed": (
         "RenamedChute",
         "Test FMU: LinearChute with the contract's variables under other names",
+    ),
+    "sluggish": (
+        "SluggishChute",
+        "Test FMU: UnicycleChute sinking at 5.6 m/s, with a minimum forward speed and a "
+        "first-order lag on its commands",
     ),
     "vendor": (
         "VendorChute",
