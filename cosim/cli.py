@@ -175,6 +175,7 @@ def _cmd_run(args: argparse.Namespace) -> int:
     from .master import run
     from .outputs import check_writable
     from .progress import ProgressObserver
+    from .scenario import ScenarioError
 
     scenario = _load(args)
     if args.metrics:
@@ -182,6 +183,19 @@ def _cmd_run(args: argparse.Namespace) -> int:
     _build_plant(scenario, args.quiet)
     observers = [] if args.quiet else [ProgressObserver()]
     stop = threading.Event()
+    live = None
+    if args.live:
+        from .live import LiveView
+
+        try:
+            live = LiveView(args.live_host, args.live_port, args.live_speed)
+        except ValueError as err:
+            raise ScenarioError([str(err)], "command line") from None
+        if not args.quiet:
+            shown = "localhost" if args.live_host == "127.0.0.1" else args.live_host
+            pace = "as fast as it runs" if live.speed == 0 else f"at {live.speed:g} x real time"
+            print(f"cosim run: live view on ws://{shown}:{args.live_port} (Foxglove: Open "
+                  f"connection, Foxglove WebSocket), {pace}", file=sys.stderr, flush=True)
 
     def on_signal(signum, frame):  # Ctrl-C and SIGTERM: stop between two steps, finish the log
         if stop.is_set():  # a second one changes nothing: the log is being finished
@@ -199,6 +213,7 @@ def _cmd_run(args: argparse.Namespace) -> int:
             record=False if args.no_record else None,
             log_path=user_path(args.out).resolve() if args.out else None,
             scenario_text=user_path(args.scenario).read_text(),
+            live=live,
         )
         for note in result.notes:
             print(f"cosim run: {note}", file=sys.stderr)
@@ -306,6 +321,14 @@ def make_parser() -> argparse.ArgumentParser:
         "--fail-on-collision", action="store_true", help="exit with 4 when a collision happened"
     )
     runp.add_argument("--quiet", action="store_true", help="no progress line, no summary")
+    runp.add_argument("--live", action="store_true",
+                      help="serve the run's topics live on Foxglove's WebSocket protocol")
+    runp.add_argument("--live-speed", type=float, default=1.0, metavar="X",
+                      help="with --live: fly at X x real time (default 1; 0: unpaced)")
+    runp.add_argument("--live-host", default="127.0.0.1",
+                      help="with --live: the address to serve on (default 127.0.0.1)")
+    runp.add_argument("--live-port", type=int, default=8765,
+                      help="with --live: the port (default 8765)")  # fmt: skip
     runp.set_defaults(func=_cmd_run)
 
     val = sub.add_parser(

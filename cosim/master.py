@@ -488,11 +488,13 @@ class Master:
 
 def run(scenario: Scenario, *, observers: list[Observer] | None = None, run_index: int = 0,
         record: bool | None = None, log_path: Path | None = None,
-        scenario_text: str | None = None, stop: Any = None) -> RunResult:  # fmt: skip
+        scenario_text: str | None = None, stop: Any = None,
+        live: Any = None) -> RunResult:  # fmt: skip
     """Run one scenario; the library function the CLI is a thin layer on.
 
     record : None = as ``[record] enabled`` says; log_path : overrides ``[record] path``;
-    stop : a threading.Event; setting it ends the run cleanly between two steps.
+    stop : a threading.Event; setting it ends the run cleanly between two steps;
+    live : a :class:`cosim.live.LiveView`: serve the topics live, paced to its speed.
     """
     from .outputs import LogLock, check_writable
     from .recorder import layout_path
@@ -500,7 +502,15 @@ def run(scenario: Scenario, *, observers: list[Observer] | None = None, run_inde
 
     observers = list(observers or [])
     lock = None
-    if record if record is not None else scenario.record.enabled:
+    recording = record if record is not None else scenario.record.enabled
+    if live is not None:
+        from .live import Pacer
+
+        observers.append(Pacer(live.speed))
+        if not recording:  # the live view alone, no file
+            observers.insert(0, LogObserver(None, scenario_text=scenario_text,
+                                            live=(live.host, live.port)))  # fmt: skip
+    if recording:
         path = log_path or scenario.log_path()
         # the log claimed and every output checked before anything runs (OutputError)
         lock = LogLock(path).acquire()
@@ -510,7 +520,8 @@ def run(scenario: Scenario, *, observers: list[Observer] | None = None, run_inde
         except BaseException:
             lock.release()
             raise
-        observers.insert(0, LogObserver(path, scenario_text=scenario_text))
+        observers.insert(0, LogObserver(path, scenario_text=scenario_text,
+                                        live=None if live is None else (live.host, live.port)))
     try:
         master = Master(scenario, observers, run_index, stop=stop)
         result = master.run()
@@ -518,6 +529,6 @@ def run(scenario: Scenario, *, observers: list[Observer] | None = None, run_inde
         if lock is not None:
             lock.release()
     for obs in observers:
-        if isinstance(obs, LogObserver):
+        if isinstance(obs, LogObserver) and obs.path is not None:
             result.log_path = obs.path
     return result

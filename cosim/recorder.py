@@ -141,6 +141,15 @@ class _Channel:
         self.count = 0
 
 
+class _NoFile:
+    """The MCAP writer of a recorder without a file: every call does nothing."""
+
+    def write_metadata(self, name: str, data: dict[str, str]) -> None: ...
+    def attach(self, **kwargs: Any) -> None: ...
+    def flush(self) -> None: ...
+    def close(self) -> None: ...
+
+
 class Recorder:
     """Writes one run's MCAP log; finished and renamed from ``.partial`` when it ends.
 
@@ -166,7 +175,7 @@ class Recorder:
 
     def __init__(
         self,
-        path: str | os.PathLike[str],
+        path: str | os.PathLike[str] | None,
         *,
         chunk_size: int = DEFAULT_CHUNK_SIZE,
         chunk_sim_ns: int = DEFAULT_CHUNK_SIM_NS,
@@ -179,8 +188,11 @@ class Recorder:
         compression = default_compression() if compression is None else compression
         if compression not in _COMPRESSION:
             raise ValueError(f"unknown compression {compression!r}")
-        self._path = Path(path)
+        #: None: no file, the messages go to the context's other sinks alone (a live view)
+        self._file = path is not None
+        self._path = Path(path) if path is not None else Path("(no file)")
         self._partial = self._path.with_name(self._path.name + PARTIAL_SUFFIX)
+        self._server: Any = None
         self._chunk_size = int(chunk_size)
         self._chunk_sim_ns = chunk_sim_ns
         self._channels: dict[str, _Channel] = {}
@@ -192,8 +204,11 @@ class Recorder:
         self._chunk_bytes = 0
         self._closed = False
         self._status = "open"
-        self._path.parent.mkdir(parents=True, exist_ok=True)
         self._context = foxglove.Context()
+        if not self._file:
+            self._writer: Any = _NoFile()
+            return
+        self._path.parent.mkdir(parents=True, exist_ok=True)
         # Chunks are closed here (by size and simulated time), not by the SDK: chunk_size=None.
         # One compression thread: multi-threaded zstd only adds hand-over costs at these sizes.
         self._writer = foxglove.open_mcap(
@@ -266,10 +281,29 @@ class Recorder:
             self._writer.close()  # summary and indexes; the SDK closes the file
             for channel in self._channels.values():
                 channel.base.close()
-        with open(self._partial, "rb") as f:
-            os.fsync(f.fileno())
-        os.replace(self._partial, self._path)
+            if self._server is not None:
+                self._server.stop()
+                self._server = None
+        if self._file:
+            with open(self._partial, "rb") as f:
+                os.fsync(f.fileno())
+            os.replace(self._partial, self._path)
         self._status = status
+
+    def serve(self, host: str, port: int) -> int:
+        """Serve every message written from now on, live, on Foxglove's WebSocket protocol
+        (foxglove-sdk's server, on this recorder's own context); returns the port. Stopped
+        when the recorder ends."""
+        self._check_open()
+        try:
+            self._server = foxglove.start_server(name="cosim", host=host, port=port,
+                                                 context=self._context)  # fmt: skip
+        except Exception as err:  # noqa: BLE001 - the SDK raises its own kinds: one answer
+            from cosim.outputs import OutputError
+
+            raise OutputError(f"cannot serve the live view on {host}:{port}: {err} (another "
+                              "--live run? choose --live-port)") from None  # fmt: skip
+        return int(self._server.port)
 
     @property
     def path(self) -> Path:

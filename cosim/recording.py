@@ -223,9 +223,12 @@ class LogSetup:
     onboard_metadata: dict[str, str]  # the "cosim.onboard" record: the onboard model
     fmu_versions: dict[str, str]  # the plant's part of "cosim.versions"
     attachments: tuple[tuple[str, str, bytes], ...]  # name, media type, data (at log time 0)
+    file: bool = True  # False: no MCAP file (a live view alone)
+    live: tuple[str, int] | None = None  # (host, port) of the live view's WebSocket server
 
     @classmethod
-    def of(cls, master: Master, path: Path, scenario_text: str | None) -> LogSetup:
+    def of(cls, master: Master, path: Path | None, scenario_text: str | None,
+           live: tuple[str, int] | None = None) -> LogSetup:  # fmt: skip
         s = master.scenario
         resolved = s.resolved()
         import tomli_w
@@ -238,7 +241,9 @@ class LogSetup:
                     "scenario": json.dumps(resolved, sort_keys=True)}  # fmt: skip
         decimation = s.record.decimation
         return cls(
-            path=Path(path), n=master.n, groups=frozenset(s.record.groups), decimation=decimation,
+            path=Path(path) if path is not None else Path("(no file)"), n=master.n,
+            file=path is not None, live=live, groups=frozenset(s.record.groups),
+            decimation=decimation,
             kind=master.plant.kind if master.plant else "linear",
             origin=tuple(s.swarm.origin_lla), target=tuple(float(v) for v in s.swarm.target_m),
             trail_len=max(1, round(s.record.trail_s / s.run.step_s / decimation)),
@@ -414,7 +419,9 @@ class LogWriter:
                            "centroid_estimate", "avoidance", "guidance")
         }  # fmt: skip
         self.t_ns = 0  # time of the last record written
-        self.recorder = Recorder(setup.path)
+        self.recorder = Recorder(setup.path if setup.file else None)
+        #: the live view's port (the one asked, or the one the system gave for port 0)
+        self.live_port = self.recorder.serve(*setup.live) if setup.live else None
         try:
             self.recorder.add_metadata("cosim.run", setup.run_metadata)
             self.recorder.add_metadata("cosim.onboard", setup.onboard_metadata)
@@ -671,12 +678,17 @@ class LogObserver:
     process (which may not have children, e.g. a Dask worker) "process" records inline.
     """
 
-    def __init__(self, path: Path, scenario_text: str | None = None, writer: str | None = None):
+    def __init__(self, path: Path | None, scenario_text: str | None = None,
+                 writer: str | None = None, live: tuple[str, int] | None = None):  # fmt: skip
         if writer not in (None, "process", "inline"):
             raise ValueError(f"writer must be 'process' or 'inline', got {writer!r}")
-        self.path = Path(path)
+        if path is None and live is None:
+            raise ValueError("a LogObserver without a file needs a live view")
+        self.path = Path(path) if path is not None else None
         self.scenario_text = scenario_text
-        self.writer = writer
+        #: (host, port): serve the same topics live (written in this process: inline)
+        self.live = live
+        self.writer = "inline" if live else writer
         self.mode: str | None = None  # the writer used, once started
         self.setup: LogSetup | None = None
         self.log_writer: LogWriter | None = None  # inline
@@ -689,7 +701,7 @@ class LogObserver:
 
     def start(self, master: Master) -> None:
         self.master = master
-        self.setup = setup = LogSetup.of(master, self.path, self.scenario_text)
+        self.setup = setup = LogSetup.of(master, self.path, self.scenario_text, self.live)
         mode = self.writer or master.scenario.record.writer
         if mode == "process" and multiprocessing.current_process().daemon:
             mode = "inline"
@@ -725,7 +737,8 @@ class LogObserver:
         except BaseException as err:  # noqa: BLE001 - raised below, after the layout
             failure = err
         try:
-            write_layout(self.path, n_agents=self.setup.n)
+            if self.path is not None:
+                write_layout(self.path, n_agents=self.setup.n)
         except Exception:
             if failure is None:
                 raise
