@@ -66,14 +66,14 @@ from .lowlevel import (
     vertical_brake,
     weighted_centroid,
 )
-from .model import OnboardModel
+from .model import ModelNames, OnboardModel, of_kind
 from .voronoi import Cell, CellConfig, agent_cell, cells
 
 __all__ = ["AvoidanceConfig", "AvoidanceOutput", "Avoidance", "exact_beliefs"]
 
 
 @dataclass(frozen=True)
-class AvoidanceConfig:
+class AvoidanceConfig(ModelNames):
     """Parameters of the avoidance and low-level control (validated once)."""
 
     kind: str  # "linear" | "unicycle"
@@ -93,10 +93,7 @@ class AvoidanceConfig:
     def __post_init__(self) -> None:
         if self.kind not in ("linear", "unicycle"):
             raise ValueError(f"kind must be linear or unicycle, not {self.kind!r}")
-        if self.model is None:
-            object.__setattr__(self, "model", OnboardModel(kind=self.kind))
-        if not isinstance(self.model, OnboardModel) or self.model.kind != self.kind:
-            raise ValueError(f"model must be an OnboardModel of kind {self.kind}")
+        object.__setattr__(self, "model", of_kind(self.model, self.kind, "AvoidanceConfig"))
         m, c = self.model, self.cell
         shared = ("body_radius_m", "body_height_m", "kappa", "landed_altitude_m")
         differ = [k for k in shared if getattr(m, k) != getattr(c, k)]
@@ -110,23 +107,6 @@ class AvoidanceConfig:
         for name in ("dt", "pdf_sigma_m", "k_p", "k_v", "goal_clip_m"):
             if not getattr(self, name) > 0:
                 raise ValueError(f"{name} must be > 0")
-
-    # the model's values, under the names of the control laws
-    @property
-    def v_max(self) -> float:
-        return self.model.v_max_mps
-
-    @property
-    def omega_max(self) -> float:
-        return self.model.omega_max_radps
-
-    @property
-    def sink_open_mps(self) -> float:
-        return self.model.sink_open_mps
-
-    @property
-    def sink_min_mps(self) -> float:
-        return self.model.sink_min_mps
 
 
 @dataclass

@@ -19,7 +19,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .model import OnboardModel
+from .model import OnboardModel, of_kind
 
 __all__ = ["DirectGuidance"]
 
@@ -39,10 +39,7 @@ class DirectGuidance:
     def __post_init__(self) -> None:
         if self.kind not in ("linear", "unicycle"):
             raise ValueError(f"kind must be linear or unicycle, not {self.kind!r}")
-        if self.model is None:
-            object.__setattr__(self, "model", OnboardModel(kind=self.kind))
-        if not isinstance(self.model, OnboardModel) or self.model.kind != self.kind:
-            raise ValueError(f"model must be an OnboardModel of kind {self.kind}")
+        object.__setattr__(self, "model", of_kind(self.model, self.kind, "DirectGuidance"))
         if min(self.k_p, self.k_v) <= 0:
             raise ValueError("k_p and k_v must be > 0")
 

@@ -20,7 +20,7 @@ from dataclasses import dataclass, field, fields
 
 import numpy as np
 
-__all__ = ["OnboardModel", "SinkParams"]
+__all__ = ["OnboardModel", "SinkParams", "ModelNames", "of_kind"]
 
 
 @dataclass(frozen=True)
@@ -136,3 +136,48 @@ class OnboardModel:
     def brake_max_mps(self) -> float:
         """The largest useful brake command: the sink rate falls to sink_min_mps."""
         return self.sink_open_mps - self.sink_min_mps
+
+
+def of_kind(model: OnboardModel | None, kind: str, owner: str) -> OnboardModel:
+    """``model``, or the report's of this ``kind`` when None; checked to be of ``kind`` (for the
+    configs that take the onboard model: ``owner`` names them in the error)."""
+    if model is None:
+        return OnboardModel(kind=kind)
+    if not isinstance(model, OnboardModel) or model.kind != kind:
+        raise ValueError(f"{owner}.model must be an OnboardModel of kind {kind}, not {model!r}")
+    return model
+
+
+class ModelNames:
+    """The onboard model's values under the names of the control laws and filter equations,
+    for a config that holds it as ``model``."""
+
+    model: OnboardModel
+
+    @property
+    def v_max(self) -> float:
+        return self.model.v_max_mps
+
+    @property
+    def omega_max(self) -> float:
+        return self.model.omega_max_radps
+
+    @property
+    def sink_open_mps(self) -> float:
+        return self.model.sink_open_mps
+
+    @property
+    def sink_min_mps(self) -> float:
+        return self.model.sink_min_mps
+
+    @property
+    def noise_fraction(self) -> float:
+        return self.model.noise_fraction
+
+    @property
+    def wind_sigma_mps(self) -> float:
+        return self.model.wind_sigma_mps
+
+    @property
+    def sink(self) -> SinkParams:
+        return self.model.drag

@@ -112,7 +112,7 @@ import numpy as np
 from filterpy.kalman import ExtendedKalmanFilter, KalmanFilter
 from scipy.special import ndtr
 
-from .model import OnboardModel, SinkParams
+from .model import ModelNames, OnboardModel, SinkParams, of_kind
 
 __all__ = [
     "PHASE_FREE_FALL",
@@ -523,7 +523,7 @@ class SinkModel:
 
 
 @dataclass(frozen=True)
-class SelfLocConfig:
+class SelfLocConfig(ModelNames):
     """Parameters of the self-localization (validated once).
 
     kind "linear" | "unicycle"; dt s; gps_sigma_m m per axis; compass_sigma_rad rad;
@@ -543,10 +543,7 @@ class SelfLocConfig:
     def __post_init__(self) -> None:
         if self.kind not in ("linear", "unicycle"):
             raise ValueError(f"kind must be linear or unicycle, not {self.kind!r}")
-        if self.model is None:
-            object.__setattr__(self, "model", OnboardModel(kind=self.kind))
-        if not isinstance(self.model, OnboardModel) or self.model.kind != self.kind:
-            raise ValueError(f"SelfLocConfig.model must be an OnboardModel of kind {self.kind}")
+        object.__setattr__(self, "model", of_kind(self.model, self.kind, "SelfLocConfig"))
         for name in ("dt", "gps_sigma_m", "p0_sigma_m"):
             value = getattr(self, name)
             if not (np.isfinite(value) and value > 0):
@@ -559,27 +556,6 @@ class SelfLocConfig:
             for name in ("compass_sigma_rad", "p0_heading_sigma_rad"):
                 if getattr(self, name) <= 0:
                     raise ValueError(f"SelfLocConfig.{name} must be > 0 for the unicycle")
-
-    # the model's values, under the names the filter equations use
-    @property
-    def v_max(self) -> float:
-        return self.model.v_max_mps
-
-    @property
-    def omega_max(self) -> float:
-        return self.model.omega_max_radps
-
-    @property
-    def noise_fraction(self) -> float:
-        return self.model.noise_fraction
-
-    @property
-    def wind_sigma_mps(self) -> float:
-        return self.model.wind_sigma_mps
-
-    @property
-    def sink(self) -> SinkParams:
-        return self.model.drag
 
     @property
     def n_state(self) -> int:
