@@ -49,10 +49,10 @@ import controllers.avoidance as avoidance_module
 from controllers.avoidance import Avoidance
 from controllers.guidance import Guidance
 from controllers.localization import Localization
-from cosim.environment import WindField
-from cosim.master import NS, Master, Plant, RunResult, run
-from cosim.recording import LogObserver
+from cosim.log.recording import LogObserver
+from cosim.master import NS, Master, Plant, RunInfo, RunResult, run
 from cosim.scenario import load_scenario
+from cosim.world.environment import WindField
 
 SCENARIO = Path(__file__).resolve().parents[1] / "scenarios" / "paper_unicycle_13.toml"
 CHAIN = ["guidance.mode=ik", "localization.enabled=true", "avoidance.enabled=true"]
@@ -126,12 +126,13 @@ class Progress:
         self.fifth = 0
         self.z0 = 0.0
 
-    def start(self, master: Master) -> None:
-        self.end_ns = master.end_ns
-        self.z0 = max(float(master.release[:, 2].max()), 1e-9)
+    def start(self, info: RunInfo) -> None:
+        self.end_ns = info.end_ns
+        self.z0 = 0.0  # the highest release altitude, from the first step
 
     def observe(self, view: Any) -> None:
         z = float(view.truth[:, 2].max())
+        self.z0 = self.z0 or max(z, 1e-9)
         frac = max(view.t_ns / self.end_ns, 1.0 - z / self.z0)
         fifth = int(5 * frac + 1e-9)
         if fifth > self.fifth:

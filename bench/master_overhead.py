@@ -5,7 +5,8 @@ on vs off (issue [master]).
 
 Every runner steps N UnicycleChute instances for --steps communication steps of 1 s (the
 report's dt, 100 internal RK4 steps each): set the commands, doStep, read the outputs.
-- "FMPy loop": the leanest possible loop over FMPy's low-level API (cosim.libcosim_ref.FmpySwarm).
+- "FMPy loop": the leanest possible loop over FMPy's low-level API
+  (tests.plant.libcosim_ref.FmpySwarm).
 - "libcosim": the Open Simulation Platform's master through libcosimpy (LibcosimSwarm).
 - "cosim": cosim.master.run with guidance mode "none" and localization off (no controllers) and
   no recording; this
@@ -33,10 +34,10 @@ from pathlib import Path
 
 import numpy as np
 
-from cosim.build import ensure_fmu
-from cosim.libcosim_ref import FmpySwarm, LibcosimSwarm
 from cosim.master import run
+from cosim.plant.build import ensure_fmu
 from cosim.scenario import load_scenario
+from tests.plant.libcosim_ref import FmpySwarm, LibcosimSwarm
 
 OUTPUTS = ["x", "y", "z", "vx", "vy", "vz", "heading"]
 INPUTS = ["v_cmd", "omega_cmd", "brake_cmd"]

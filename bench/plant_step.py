@@ -29,8 +29,8 @@ import time
 
 import numpy as np
 
-from cosim.build import ensure_fmu
-from cosim.libcosim_ref import FmpySwarm, LibcosimSwarm
+from cosim.plant.build import ensure_fmu
+from tests.plant.libcosim_ref import FmpySwarm, LibcosimSwarm
 
 COMMANDS = {"linear": {"vx_cmd": 3.0, "vy_cmd": -2.0}, "unicycle": {"v_cmd": 8.0, "omega_cmd": 0.1}}
 OUTPUTS = ["x", "y", "z", "vx", "vy", "vz", "heading"]

@@ -28,7 +28,7 @@ def user_path(text: str) -> Path:
 
 
 def _cmd_build(args: argparse.Namespace) -> int:
-    from .build import MODELS, BuildError, build_fmu, ensure_fmu
+    from .plant.build import MODELS, BuildError, build_fmu, ensure_fmu
 
     models = sorted(MODELS) if args.model == "all" else [args.model]
     versions = ["2.0", "3.0"] if args.fmi3 else ["2.0"]
@@ -55,7 +55,7 @@ def _load(args: argparse.Namespace):
 
 
 def _cmd_validate(args: argparse.Namespace) -> int:
-    from .contract import PHASES
+    from .plant.contract import PHASES
 
     scenario = _load(args)
     s = scenario
@@ -67,8 +67,8 @@ def _cmd_validate(args: argparse.Namespace) -> int:
     if args.no_fmu:
         lines.append("  the plant FMU was not opened (--no-fmu)")
     else:  # what run checks before its first step, by the same code (Plant.check)
-        from .fmu import PlantError
         from .master import Plant
+        from .plant.fmu import PlantError
         from .scenario import ScenarioError
 
         _build_plant(scenario, args.quiet)
@@ -92,7 +92,7 @@ def _cmd_validate(args: argparse.Namespace) -> int:
         ]
         from .master import place_release
         from .onboard import model_for
-        from .randomness import generator
+        from .world.randomness import generator
 
         release = place_release(scenario, generator(scenario.run.seed, 0, "dispersion"))
         report = model_for(scenario, checked, release)
@@ -148,7 +148,7 @@ def _print_summary(result, status: str, stream=None) -> None:
 def _build_plant(scenario, quiet: bool) -> None:
     """Build a built-in plant FMU that is missing or stale, saying so first (a first run
     compiles for a few seconds, which would otherwise look like a hang)."""
-    from .build import MODELS, BuildError, ensure_fmu, is_stale
+    from .plant.build import MODELS, BuildError, ensure_fmu, is_stale
 
     model = scenario.plant.model
     if scenario.plant.fmu is not None or not is_stale(model):
@@ -172,9 +172,9 @@ def _cmd_run(args: argparse.Namespace) -> int:
     import signal
     import threading
 
+    from .log.outputs import check_writable
+    from .log.progress import ProgressObserver
     from .master import run
-    from .outputs import check_writable
-    from .progress import ProgressObserver
     from .scenario import ScenarioError
 
     scenario = _load(args)
@@ -185,7 +185,7 @@ def _cmd_run(args: argparse.Namespace) -> int:
     stop = threading.Event()
     live = None
     if args.live:
-        from .live import LiveView
+        from .log.live import LiveView
 
         try:
             live = LiveView(args.live_host, args.live_port, args.live_speed)
@@ -242,7 +242,7 @@ def _cmd_run(args: argparse.Namespace) -> int:
 
 
 def _cmd_inspect(args: argparse.Namespace) -> int:
-    from .inspection import inspect_fmu
+    from .plant.inspection import inspect_fmu
 
     mapping, kind, phase_values = {}, None, None
     if args.scenario:
@@ -258,7 +258,7 @@ def _cmd_inspect(args: argparse.Namespace) -> int:
 
 
 def _cmd_recover(args: argparse.Namespace) -> int:
-    from .recover import recover
+    from .log.recover import recover
 
     out, found = recover(user_path(args.log), user_path(args.out) if args.out else None,
                          overwrite=args.force)  # fmt: skip
@@ -268,7 +268,7 @@ def _cmd_recover(args: argparse.Namespace) -> int:
 
 
 def _cmd_summary(args: argparse.Namespace) -> int:
-    from .inspection import summarize_log
+    from .plant.inspection import summarize_log
 
     print(summarize_log(args.log))
     return EXIT_OK
@@ -370,7 +370,7 @@ def make_parser() -> argparse.ArgumentParser:
         help="write a finished log from an unfinished (.partial) or damaged one",
         description="Read every complete record of LOG front to back (what a hard kill left "
         "on disk: every chunk closed before it) and write them into a finished, indexed MCAP "
-        "with the metadata and attachments, marked 'recovered' in cosim.recording. "
+        "with the metadata and attachments, marked 'recovered' in cosim.log.recording. "
         "x.mcap.partial goes to x.mcap, any other x.mcap to x.recovered.mcap. LOG is kept.",
     )
     rec.add_argument("log", help="the .partial or damaged MCAP file")
@@ -386,12 +386,12 @@ def main(argv: Sequence[str] | None = None, *, own_process: bool = False) -> int
     parser = make_parser()
     args = parser.parse_args(argv)
     args.own_process = own_process
-    from .contract import ContractError
-    from .fmu import FmuLoadError
-    from .inspection import LogReadError
-    from .outputs import OutputError
-    from .recording import RecordingError
-    from .recover import RecoverError
+    from .log.outputs import OutputError
+    from .log.recording import RecordingError
+    from .log.recover import RecoverError
+    from .plant.contract import ContractError
+    from .plant.fmu import FmuLoadError
+    from .plant.inspection import LogReadError
     from .scenario import ScenarioError
 
     try:

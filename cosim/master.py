@@ -18,19 +18,26 @@ import difflib
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any, Protocol
+from typing import Any, NamedTuple, Protocol
 
 import numpy as np
 
-from .build import ensure_fmu
-from .contract import KIND_INPUTS, OUTPUTS, WIND_INPUTS, ContractError, PhaseMap, check_contract
-from .environment import Events, Network, SensorFrame, Sensors, WindField
-from .fmu import FmuFile, PlantArray, PlantError
-from .landing import landing_errors
 from .onboard import ModelReport, build_blocks, model_for
-from .randomness import fmu_seed, generator
-from .safety import Encounter, SafetyMonitor
+from .plant.build import ensure_fmu
+from .plant.contract import (
+    KIND_INPUTS,
+    OUTPUTS,
+    WIND_INPUTS,
+    ContractError,
+    PhaseMap,
+    check_contract,
+)
+from .plant.fmu import FmuFile, PlantArray, PlantError
 from .scenario import Scenario, ScenarioError, to_ns
+from .world.environment import Events, Network, SensorFrame, Sensors, WindField
+from .world.landing import landing_errors
+from .world.randomness import fmu_seed, generator
+from .world.safety import Encounter, SafetyMonitor
 
 __all__ = ["RunResult", "StepView", "Observer", "Plant", "place_release", "run"]
 
@@ -55,10 +62,34 @@ class StepView:
     beliefs: Any = None  # controllers.localization.LocalizationOutput, when localization runs
     avoidance: Any = None  # controllers.avoidance.AvoidanceOutput, when avoidance runs
     guidance: Any = None  # controllers.guidance.GuidanceOutput, when a guidance mode runs
+    safety: SafetyFigures = None  # type: ignore[assignment]  # the safety monitor's, so far
+
+
+class SafetyFigures(NamedTuple):
+    """The safety monitor's figures so far (read by the observers, never the monitor)."""
+
+    min_separation_m: float  # inf until two agents have been seen
+    collisions: int
+    near_misses: int
+
+
+@dataclass(frozen=True)
+class RunInfo:
+    """What the observers know of a run besides its steps: never the master itself."""
+
+    scenario: Scenario
+    n: int
+    run_index: int
+    end_ns: int
+    step_ns: int
+    kind: str  # "linear" | "unicycle"
+    model: Any  # controllers.model.OnboardModel
+    model_report: Any  # cosim.onboard.ModelReport
+    fmu: dict[str, str]  # name, guid, generation tool and FMI version of the plant FMU
 
 
 class Observer(Protocol):
-    def start(self, master: Master) -> None: ...
+    def start(self, info: RunInfo) -> None: ...
     def observe(self, view: StepView) -> None: ...
     def finish(self, result: RunResult) -> None: ...
 
@@ -73,6 +104,7 @@ class RunResult:
     error: str | None = None
     encounters: list[Encounter] = field(default_factory=list)
     steps: int = 0
+    end_ns: int = 0  # the simulation time the run ended at
     #: what the user should know of the run (e.g. an onboard model that differs from the plant)
     warnings: list[str] = field(default_factory=list)
     notes: list[str] = field(default_factory=list)  # e.g. the identified onboard model
@@ -295,6 +327,20 @@ class Master:
         self._self_sq = self._others_sq = 0.0
         self._self_count = self._others_count = 0
 
+    def _info(self) -> RunInfo:
+        md = getattr(getattr(self.plant, "file", None), "md", None)
+        fmu = {} if md is None else {
+            "fmu": self.plant.file.name,
+            "fmu_guid": str(getattr(md, "guid", None) or getattr(md, "instantiationToken", "")),
+            "fmu_generation_tool": str(md.generationTool or ""), "fmi_version": md.fmiVersion,
+        }  # fmt: skip
+        return RunInfo(self.scenario, self.n, self.run_index, self.end_ns, self.step_ns,
+                       self.plant.kind, self.model, self.model_report, fmu)  # fmt: skip
+
+    def _safety(self) -> SafetyFigures:
+        m = self.safety
+        return SafetyFigures(float(m.min_separation_m), int(m.collisions), int(m.near_misses))
+
     def _model(self) -> ModelReport:
         """The onboard model of the run (cosim/onboard.py); its warnings are this run's."""
         return model_for(self.scenario, self.plant, self.release, self.run_index)
@@ -379,8 +425,9 @@ class Master:
                                   run_index=self.run_index)  # fmt: skip
             self.model_report = self._model()
             self.model = self.model_report.model
+            self.info = self._info()
             for obs in self.observers:
-                obs.start(self)
+                obs.start(self.info)
             self.truth = self.plant.truth()
             previous = self.truth[:, :3].copy()
             wind = np.zeros((self.n, 3))
@@ -393,7 +440,8 @@ class Master:
                                                      None, None)  # fmt: skip
             emergency_before = np.zeros(self.n, bool) if avoid is None else avoid.emergency
             view = StepView(0, 0, self.truth, previous, commands, wind, frame, links, [],
-                            self._event_log(0, None), beliefs, avoid, guided)  # fmt: skip
+                            self._event_log(0, None), beliefs, avoid, guided,
+                            self._safety())  # fmt: skip
             for obs in self.observers:
                 obs.observe(view)
             while self.t_ns < self.end_ns and not np.all(self.truth[:, 7] == 3):
@@ -426,7 +474,8 @@ class Master:
                         events.append(("WARNING", f"chute_{i:02d}: emergency", int(i)))
                     emergency_before = avoid.emergency
                 view = StepView(self.k, self.t_ns, self.truth, previous, commands, wind, frame,
-                                links, encounters, events, beliefs, avoid, guided)  # fmt: skip
+                                links, encounters, events, beliefs, avoid, guided,
+                                self._safety())  # fmt: skip
                 for obs in self.observers:  # 7. observers
                     obs.observe(view)
         except PlantError as err:
@@ -441,6 +490,7 @@ class Master:
                 self.plant.close()
         result = RunResult(status=status, metrics=self.metrics(), error=error,
                            encounters=list(self.safety.encounters), steps=self.k,
+                           end_ns=self.t_ns,
                            warnings=list(self.model_report.warnings if self.model_report
                                          else []),
                            notes=list(self.model_report.notes if self.model_report
@@ -494,17 +544,17 @@ def run(scenario: Scenario, *, observers: list[Observer] | None = None, run_inde
 
     record : None = as ``[record] enabled`` says; log_path : overrides ``[record] path``;
     stop : a threading.Event; setting it ends the run cleanly between two steps;
-    live : a :class:`cosim.live.LiveView`: serve the topics live, paced to its speed.
+    live : a :class:`cosim.log.live.LiveView`: serve the topics live, paced to its speed.
     """
-    from .outputs import LogLock, check_writable
-    from .recorder import layout_path
-    from .recording import LogObserver
+    from .log.outputs import LogLock, check_writable
+    from .log.recorder import layout_path
+    from .log.recording import LogObserver
 
     observers = list(observers or [])
     lock = None
     recording = record if record is not None else scenario.record.enabled
     if live is not None:
-        from .live import Pacer
+        from .log.live import Pacer
 
         observers.append(Pacer(live.speed))
         if not recording:  # the live view alone, no file

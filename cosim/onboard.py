@@ -9,7 +9,7 @@ believes about its parachute. It is built once per run and handed to every block
   (``brake_min_fraction`` of it), the command bounds ``v_max`` / ``omega_max``, the actuator
   noise, and the drag model of the filters;
 - a third-party FMU: what ``[onboard]`` declares; with ``onboard.identify = true``, what a probe
-  instance of the FMU shows (:mod:`cosim.identify`); otherwise the report's values, with a
+  instance of the FMU shows (:mod:`cosim.plant.identify`); otherwise the report's values, with a
   warning that says so;
 - every run: the wind σ of ``[wind]`` (unless ``onboard.wind_sigma_mps`` says otherwise), the
   body size and κ of ``[avoidance]``.
@@ -36,8 +36,8 @@ import numpy as np
 
 from controllers.model import OnboardModel, SinkParams
 
-from .randomness import generator
 from .scenario import Scenario
+from .world.randomness import generator
 
 __all__ = ["ModelReport", "Onboard", "onboard_model", "model_for", "build_blocks", "config_of"]
 
@@ -101,7 +101,7 @@ def onboard_model(scenario: Scenario, kind: str, parameters: Mapping[str, float]
     """The onboard model of a run.
 
     parameters : the built-in plant's parameter values (:func:`fmu_parameters`); None for a
-        third-party FMU. identified : what the probe measured (:mod:`cosim.identify`).
+        third-party FMU. identified : what the probe measured (:mod:`cosim.plant.identify`).
     """
     report_default = OnboardModel(kind=kind)
     own: dict[str, float] = {}  # the plant's own values, with their source
@@ -166,7 +166,7 @@ def model_for(scenario: Scenario, plant: Any, release: np.ndarray,
     parameters = fmu_parameters(variables, scenario) if plant.builtin and variables else None
     identified = None
     if not plant.builtin and scenario.onboard.identify:
-        from .identify import identify
+        from .plant.identify import identify
 
         identified = identify(scenario, release, run_index)
     return onboard_model(scenario, plant.kind, parameters, identified)

@@ -152,7 +152,7 @@ FmiInteger = Annotated[int, Field(ge=-(2**31), lt=2**31)]
 
 class PhaseValues(_Section):
     """``[plant.phase_values]``: the FMU's value of each contract phase (the keys are the
-    contract's phase names, cosim.contract.PHASES), for an FMU that does not number its phases
+    contract's phase names, cosim.plant.contract.PHASES), for an FMU that does not number its phases
     0..3. The master translates them; any other value at run time is a plant failure."""
 
     free_fall: FmiInteger = Field(description="the FMU's value for phase 0, free fall")

@@ -93,7 +93,7 @@ class Capture:
     def __init__(self):
         self.rows = []
 
-    def start(self, master):
+    def start(self, info):
         pass
 
     def observe(self, view):

@@ -3,7 +3,7 @@
 against GPS probability (report Fig. 7), and unit checks of the exact arc, the compass wrap,
 landed agents, the onboard sink model, the command moments and covariance intersection.
 
-Truth: one ``cosim.fmu.PlantArray`` of M instances of the built-in plant FMU, each with its own
+Truth: one ``cosim.plant.fmu.PlantArray`` of M instances of the built-in plant FMU, each with its own
 seed, white wind (sigma 1 m/s, tau 0) and the default actuator noise (10 % of the bound at
 coverage 3). GPS fixes, compass readings and the initial estimate errors are drawn here with
 numpy generators. Commands are mid-range (no saturation bias): linear (5 m/s along a slowly
@@ -37,8 +37,8 @@ from controllers.selfloc import (
     unicycle_arc,
     wrap_angle,
 )
-from cosim.build import ensure_fmu
-from cosim.fmu import FmuFile, PlantArray
+from cosim.plant.build import ensure_fmu
+from cosim.plant.fmu import FmuFile, PlantArray
 from tests.stats import Z, binomial_se
 
 OUTPUTS = ["x", "y", "z", "vx", "vy", "vz", "heading", "phase"]

@@ -16,10 +16,10 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from cosim.build import ensure_fmu
 from cosim.cli import main
-from cosim.contract import KIND_INPUTS, OUTPUTS, WIND_INPUTS
-from cosim.fmu import FmuFile, PlantArray
+from cosim.plant.build import ensure_fmu
+from cosim.plant.contract import KIND_INPUTS, OUTPUTS, WIND_INPUTS
+from cosim.plant.fmu import FmuFile, PlantArray
 
 LIBRARY = "binaries/linux64/LinearChute.so"
 

@@ -13,8 +13,8 @@ from typing import Any
 import numpy as np
 import pytest
 
-from cosim.environment import Events, Network, Sensors, WindField
 from cosim.scenario import NS_PER_S, Scenario, apply_overrides, validate_data
+from cosim.world.environment import Events, Network, Sensors, WindField
 from tests.stats import Z, acf_se, binomial_se, mean_se, std_rel_se
 
 

@@ -29,7 +29,7 @@ def _event(**fields) -> str:
 class TruthRecorder:
     """An observer that keeps the true state and the applied wind of every step."""
 
-    def start(self, master) -> None:
+    def start(self, info) -> None:
         self.t: list[int] = []
         self.truth: list[np.ndarray] = []
         self.wind: list[np.ndarray] = []

@@ -6,8 +6,8 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from cosim.contract import KIND_INPUTS, OUTPUTS, WIND_INPUTS
-from cosim.fmu import FmuFile, PlantArray, PlantError
+from cosim.plant.contract import KIND_INPUTS, OUTPUTS, WIND_INPUTS
+from cosim.plant.fmu import FmuFile, PlantArray, PlantError
 
 INPUTS = list(KIND_INPUTS["linear"]) + list(WIND_INPUTS)
 

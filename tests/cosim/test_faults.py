@@ -86,7 +86,7 @@ def test_do_step_error_stops_the_run_with_a_finished_log(tmp_path, capsys, test_
     assert "injected fault at t = 2" in err  # the FMU's last log line
     last, meta = _valid_log(out)
     assert last == 2_000_000_000  # up to the step before the failure
-    assert meta["cosim.recording"]["status"] == "aborted"
+    assert meta["cosim.log.recording"]["status"] == "aborted"
 
 
 def test_nan_output_is_an_error_never_logged(tmp_path, capsys, test_fmu):
@@ -126,7 +126,7 @@ def test_swap_reports_closest_names(tmp_path, capsys, test_fmu):
 
 
 def test_inspect_builtin_fits(capsys, test_fmu):
-    from cosim.build import ensure_fmu
+    from cosim.plant.build import ensure_fmu
 
     assert main(["inspect", str(ensure_fmu("unicycle"))]) == 0
     assert "fits the plant contract: kind unicycle" in capsys.readouterr().out

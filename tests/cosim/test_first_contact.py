@@ -14,10 +14,10 @@ from types import SimpleNamespace
 
 import pytest
 
-from cosim import build
 from cosim.cli import EXIT_COLLISION, EXIT_PLANT_FAILURE, main, run_outcome
+from cosim.log.progress import ProgressObserver, fraction_done
 from cosim.master import run
-from cosim.progress import ProgressObserver, fraction_done
+from cosim.plant import build
 from cosim.scenario import ScenarioError, load_scenario
 
 ROOT = Path(__file__).resolve().parents[2]

@@ -9,8 +9,8 @@ import json
 import numpy as np
 import pytest
 
-from cosim.build import ensure_fmu
 from cosim.master import run
+from cosim.plant.build import ensure_fmu
 from cosim.scenario import load_scenario
 
 pytestmark = pytest.mark.slow
@@ -23,8 +23,8 @@ class Trajectory:
         self.truth: list[np.ndarray] = []
         self.commands: list[np.ndarray] = []
 
-    def start(self, master) -> None:
-        self.fmu = master.plant.file
+    def start(self, info) -> None:
+        self.fmu = info.fmu
 
     def observe(self, view) -> None:
         self.truth.append(np.array(view.truth))
@@ -49,7 +49,7 @@ def _run(model: str, fmi_version: str, seed: int):
 def test_fmi3_fmu_runs_like_the_fmi2_fmu(model, seed):
     r2, t2 = _run(model, "2.0", seed)
     r3, t3 = _run(model, "3.0", seed)
-    assert t2.fmu.fmi_version == "2.0" and t3.fmu.fmi_version == "3.0"
+    assert t2.fmu["fmi_version"] == "2.0" and t3.fmu["fmi_version"] == "3.0"
     assert r3.status == r2.status == "ok", r3.error
     assert r3.steps == r2.steps > 0
     assert r3.metrics["landed"] == r3.metrics["agents"] == 3

@@ -1,4 +1,4 @@
-"""The guidance in the log (cosim.recording): the /chute_XX/guidance topics ("guidance" group)
+"""The guidance in the log (cosim.log.recording): the /chute_XX/guidance topics ("guidance" group)
 and, in the 3D scene, the true centroid's track and the desired centroid's cross."""
 
 from __future__ import annotations
@@ -13,9 +13,9 @@ from foxglove_schemas_protobuf.SceneEntity_pb2 import SceneEntity
 from foxglove_schemas_protobuf.SceneUpdate_pb2 import SceneUpdate
 from mcap.reader import make_reader
 
-from cosim import scene
+from cosim.log import scene
+from cosim.log.recording import GUIDANCE_SCHEMA
 from cosim.master import run
-from cosim.recording import GUIDANCE_SCHEMA
 from cosim.scenario import load_scenario
 
 pytestmark = pytest.mark.slow

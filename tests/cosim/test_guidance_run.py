@@ -8,9 +8,9 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from cosim.experiments.table1 import REPORT, SCENARIO, check, format_table, run_table
 from cosim.master import Master
 from cosim.scenario import load_scenario
-from cosim.table1 import REPORT, SCENARIO, check, format_table, run_table
 
 ROOT = Path(__file__).resolve().parents[2]
 

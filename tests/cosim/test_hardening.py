@@ -18,8 +18,8 @@ import pytest
 from mcap.reader import make_reader
 
 from cosim.cli import main
-from cosim.fmu import EXTRACT_PREFIX, remove_stale_extractions
-from cosim.recover import RecoverError, recover, scan
+from cosim.log.recover import RecoverError, recover, scan
+from cosim.plant.fmu import EXTRACT_PREFIX, remove_stale_extractions
 from tests.cosim.mcap_scan import messages_on_disk
 from tests.cosim.test_faults import RENAMED_MAP, _scenario
 
@@ -125,7 +125,7 @@ def test_a_second_sigterm_does_not_change_the_exit_code(tmp_path) -> None:
         reader = make_reader(f)
         meta = {m.name: m.metadata for m in reader.iter_metadata()}
         assert reader.get_summary().statistics.message_count >= ON_DISK
-    assert meta["cosim.recording"]["status"] == "aborted"
+    assert meta["cosim.log.recording"]["status"] == "aborted"
 
 
 def _extractions() -> set[Path]:
@@ -161,7 +161,7 @@ def test_a_crash_in_the_plant_says_so_and_the_next_run_cleans_up(tmp_path, test_
     with out.open("rb") as f:
         reader = make_reader(f)
         meta = {m.name: m.metadata for m in reader.iter_metadata()}
-    assert meta["cosim.recording"]["status"] == "aborted"
+    assert meta["cosim.log.recording"]["status"] == "aborted"
     # its own folders (other processes on this machine may be extracting FMUs right now)
     left = {d for d in _extractions() if d.name.startswith(f"{EXTRACT_PREFIX}{proc.pid}-")}
     assert left, "the crashed run left its extraction folder (this test needs one)"
@@ -197,8 +197,8 @@ def test_a_partial_left_by_sigkill_of_the_group_is_recovered(tmp_path, capsys, w
         meta = {m.name: m.metadata for m in reader.iter_metadata()}
         attachments = [a.name for a in reader.iter_attachments()]
     assert summary.statistics.message_count == len(messages) >= len(seen.messages)
-    assert meta["cosim.recording"]["status"] == "recovered"
-    assert meta["cosim.recording"]["message_count"] == str(len(messages))
+    assert meta["cosim.log.recording"]["status"] == "recovered"
+    assert meta["cosim.log.recording"]["message_count"] == str(len(messages))
     assert meta["cosim.run"]["name"] == "paper_unicycle_13" and "scenario.toml" in attachments
     assert [m.log_time for _, _, m in messages] == sorted(m.log_time for _, _, m in messages)
     assert main(["summary", str(out)]) == 0
@@ -219,7 +219,7 @@ def test_recover_refuses_what_it_cannot_use(tmp_path) -> None:
 
 
 def test_recover_keeps_away_from_a_log_a_run_is_writing(tmp_path) -> None:
-    from cosim.outputs import LogLock
+    from cosim.log.outputs import LogLock
 
     partial = tmp_path / "live.mcap.partial"
     partial.write_bytes(b"\x89MCAP0\r\n")
@@ -255,7 +255,7 @@ def test_a_corrupt_chunk_is_skipped_whole(tmp_path) -> None:
 
 def scan_chunks(chunk) -> int:
     """Messages in one chunk, by the recover module's own chunk reader."""
-    from cosim.recover import Scan, _chunk
+    from cosim.log.recover import Scan, _chunk
 
     out = Scan()
     _chunk(chunk, out)

@@ -41,5 +41,5 @@ def test_signal_leaves_a_finished_log(tmp_path, sig):
             counted[channel.id] = counted.get(channel.id, 0) + 1
         assert counted == dict(summary.statistics.channel_message_counts)
         meta = {m.name: m.metadata for m in reader.iter_metadata()}
-        assert meta["cosim.recording"]["status"] == "aborted"
+        assert meta["cosim.log.recording"]["status"] == "aborted"
     assert sum(counted.values()) > 100

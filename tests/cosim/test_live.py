@@ -18,7 +18,7 @@ import pytest
 import websockets
 from foxglove_schemas_protobuf.SceneUpdate_pb2 import SceneUpdate
 
-from cosim.live import LiveView, Pacer
+from cosim.log.live import LiveView, Pacer
 from cosim.master import run
 from cosim.scenario import load_scenario
 
@@ -44,8 +44,10 @@ def _start(port: int, *extra: str) -> subprocess.Popen:
     )  # fmt: skip
 
 
-async def _listen(port: int, seconds: float) -> tuple[dict, dict]:
-    """Connect (retrying until the server is up), subscribe to TOPICS, collect messages."""
+async def _listen(port: int, enough: int, timeout_s: float = 120.0) -> tuple[dict, dict]:
+    """Connect (retrying until the server is up), subscribe to TOPICS, and collect messages
+    until each topic has ``enough`` (or the server closes, or ``timeout_s``): a condition the
+    test observes, so a busy machine only makes it wait."""
     deadline = time.monotonic() + 60
     while True:
         try:
@@ -58,12 +60,16 @@ async def _listen(port: int, seconds: float) -> tuple[dict, dict]:
     subscribed: dict[int, dict] = {}
     got: dict[str, list[tuple[int, bytes]]] = {}
     async with ws:
-        end = time.monotonic() + seconds
+        end = time.monotonic() + timeout_s
         while time.monotonic() < end:
+            if len(got) == len(TOPICS) and all(len(v) >= enough for v in got.values()):
+                break
             try:
                 frame = await asyncio.wait_for(ws.recv(), 0.5)
             except TimeoutError:
                 continue
+            except websockets.ConnectionClosed:
+                break
             if isinstance(frame, str):
                 message = json.loads(frame)
                 if message["op"] != "advertise":
@@ -86,9 +92,9 @@ async def _listen(port: int, seconds: float) -> tuple[dict, dict]:
 
 def test_a_client_subscribes_and_decodes_scene_truth_and_metrics() -> None:
     port = _free_port()
-    proc = _start(port, "--no-record", "--live-speed", "20")
+    proc = _start(port, "--no-record", "--live-speed", "10")
     try:
-        channels, got = asyncio.run(_listen(port, 4.0))
+        channels, got = asyncio.run(_listen(port, enough=5))
     finally:
         proc.wait(timeout=120)
     assert proc.returncode == 0, proc.stderr.read()
@@ -125,7 +131,7 @@ def test_the_log_is_written_as_before_and_ctrl_c_stops_both(tmp_path) -> None:
     port = _free_port()
     out = tmp_path / "stopped.mcap"
     proc = _start(port, "--out", str(out), "--live-speed", "2")
-    asyncio.run(_listen(port, 2.0))
+    asyncio.run(_listen(port, enough=2))
     proc.send_signal(signal.SIGINT)
     _, err = proc.communicate(timeout=60)
     assert proc.returncode == 130, err

@@ -45,7 +45,7 @@ class Spy:
     def __init__(self, calls):
         self.calls = calls
 
-    def start(self, master):
+    def start(self, info):
         self.calls.append(("observer.start",))
 
     def observe(self, view):

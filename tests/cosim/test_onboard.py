@@ -16,8 +16,8 @@ from mcap.reader import make_reader
 
 import controllers.guidance
 from controllers.voronoi import agent_cell
-from cosim import recording
 from cosim.cli import main
+from cosim.log import recording
 from cosim.master import Master, run
 from cosim.onboard import build_blocks, fmu_parameters, onboard_model
 from cosim.scenario import ScenarioError, load_scenario
@@ -34,8 +34,8 @@ def _sink(mass=100.0, g=9.81, rho=1.225, cd=1.5, area=45.0) -> float:
 def _blocks(*overrides: str):
     """The model and blocks a run of quick.toml would build (the plant's parameters read from
     the built FMU's model description, as a run does)."""
-    from cosim.build import ensure_fmu
-    from cosim.fmu import FmuFile
+    from cosim.plant.build import ensure_fmu
+    from cosim.plant.fmu import FmuFile
 
     s = load_scenario(QUICK, list(overrides))
     with FmuFile(ensure_fmu(s.plant.model)) as f:

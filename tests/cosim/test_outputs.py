@@ -12,7 +12,7 @@ from pathlib import Path
 import pytest
 
 from cosim.cli import EXIT_RECORDING, main
-from cosim.outputs import LogLock, OutputError, check_writable, lock_path
+from cosim.log.outputs import LogLock, OutputError, check_writable, lock_path
 from tests.cosim.test_writer_process import _read
 
 ROOT = Path(__file__).resolve().parents[2]
@@ -42,7 +42,7 @@ def test_a_stale_lock_file_of_a_killed_run_does_not_block(tmp_path) -> None:
 def test_a_lock_held_by_another_process_is_refused(tmp_path) -> None:
     log = tmp_path / "a.mcap"
     holder = subprocess.Popen(
-        [sys.executable, "-c", "import sys, time; from cosim.outputs import LogLock; "
+        [sys.executable, "-c", "import sys, time; from cosim.log.outputs import LogLock; "
          f"l = LogLock({str(log)!r}).acquire(); print('held', flush=True); time.sleep(60)"],
         cwd=ROOT, stdout=subprocess.PIPE, text=True,
     )  # fmt: skip
@@ -102,6 +102,6 @@ def test_two_runs_racing_on_one_log_leave_one_valid_log(tmp_path) -> None:
         winner, loser = sorted(zip(procs, results, strict=True), key=lambda r: r[1][0])
         assert f"is being written by another run (PID {winner[0].pid})" in loser[1][2]
         meta, count = _read(out)
-        assert meta["cosim.recording"]["status"] == "complete" and count > 1000
+        assert meta["cosim.log.recording"]["status"] == "complete" and count > 1000
         assert meta["cosim.run"]["seed"] == str(1 if winner[0] is procs[0] else 2)
         assert not lock_path(out).exists() and not out.with_name(out.name + ".partial").exists()

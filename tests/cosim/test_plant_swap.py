@@ -15,9 +15,10 @@ from types import SimpleNamespace
 import numpy as np
 import pytest
 
-from cosim.build import ensure_fmu
 from cosim.cli import main
-from cosim.contract import (
+from cosim.master import run
+from cosim.plant.build import ensure_fmu
+from cosim.plant.contract import (
     CONTRACT_FRAME,
     PhaseMap,
     check_contract,
@@ -25,8 +26,7 @@ from cosim.contract import (
     propose_map,
     rank_candidates,
 )
-from cosim.fmu import FmuFile
-from cosim.master import run
+from cosim.plant.fmu import FmuFile
 from cosim.scenario import load_scenario
 from tests.fmus.test_test_fmus import RENAMED
 from tests.fmus.test_vendor_fmu import VENDOR

@@ -1,5 +1,5 @@
-"""Round trips of the MCAP recorder (cosim/recorder.py) and checks of the Foxglove builders
-(cosim/scene.py): write to a temporary folder, read back with the mcap reader, compare."""
+"""Round trips of the MCAP recorder (cosim/log/recorder.py) and checks of the Foxglove builders
+(cosim/log/scene.py): write to a temporary folder, read back with the mcap reader, compare."""
 
 from __future__ import annotations
 
@@ -19,8 +19,8 @@ from mcap.reader import make_reader
 from mcap.writer import CompressionType
 from mcap_protobuf.decoder import DecoderFactory
 
-from cosim import scene
-from cosim.recorder import (
+from cosim.log import scene
+from cosim.log.recorder import (
     RECORDING_METADATA,
     Recorder,
     _create_channel,
@@ -441,7 +441,7 @@ def test_chunks_bounded_by_size(tmp_path):
 
 
 def test_sdk_writer_behaviour_the_recorder_relies_on(tmp_path):
-    """Guards cosim.recorder against changes of foxglove-sdk: the private
+    """Guards cosim.log.recorder against changes of foxglove-sdk: the private
     ``Context._create_channel`` (outside the SDK's process-wide channel table), the context
     keeping a recorder's channels to its own file, ``flush()`` writing the open chunk to the
     file, a metadata record or an attachment closing the open chunk, and ``publish_time``."""
@@ -801,7 +801,7 @@ def test_log_message_levels():
 
 
 def test_one_level_of_dicts_takes_the_fast_path_with_the_same_bytes():
-    from cosim.recorder import _dumps, _flat_json, _jsonable
+    from cosim.log.recorder import _dumps, _flat_json, _jsonable
 
     message = {"mode": "ik", "c": {"x": 1.5, "y": -2.0}, "n": 3, "ok": True}
     fast = _flat_json(message)

@@ -11,8 +11,8 @@ from mcap_protobuf.decoder import DecoderFactory
 
 from cosim.cli import main
 from cosim.master import place_release, run
-from cosim.randomness import generator
 from cosim.scenario import load_scenario
+from cosim.world.randomness import generator
 
 pytestmark = pytest.mark.slow
 

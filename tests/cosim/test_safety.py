@@ -1,7 +1,7 @@
 """The safety monitor checks separation between samples too (RELIABILITY "Safety claims carry
 numbers"): the closest approach over each step with linear interpolation, checked against a
 brute-force dense sampling (hypothesis, derandomized by tests/conftest.py), plus the counting
-rules of :class:`cosim.safety.SafetyMonitor`."""
+rules of :class:`cosim.world.safety.SafetyMonitor`."""
 
 from __future__ import annotations
 
@@ -10,7 +10,7 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from cosim.safety import SafetyMonitor, _closest_distance, overlap_in_step
+from cosim.world.safety import SafetyMonitor, _closest_distance, overlap_in_step
 
 S = np.linspace(0.0, 1.0, 20_001)  # dense sampling of the step
 

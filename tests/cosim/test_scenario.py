@@ -7,8 +7,8 @@ import textwrap
 
 import pytest
 
-from cosim import fmu
 from cosim.cli import main
+from cosim.plant import fmu
 from cosim.scenario import ScenarioError, load_scenario
 
 

@@ -1,5 +1,5 @@
-"""The report's Table I (§V-E) reproduced by ``cosim.table1.run_table`` and held against the
-report's numbers directly (not through ``cosim.table1.check``): the targets of README "The
+"""The report's Table I (§V-E) reproduced by ``cosim.experiments.table1.run_table`` and held against the
+report's numbers directly (not through ``cosim.experiments.table1.check``): the targets of README "The
 report's Table I", for N = 3, 7 and 13, both models, IK and same control ("No IK").
 
 - the centroid distance, mean over the seeds, <= the report's, in every (model, N, mode) cell;
@@ -7,7 +7,7 @@ report's Table I", for N = 3, 7 and 13, both models, IK and same control ("No IK
 - every agent landed and no collision, in every run.
 
 Seeds 1-4: the report's cells are means over several rounds and the README states the targets
-for the means over seeds 1-4 (``python -m cosim.table1``). Fewer seeds test a different
+for the means over seeds 1-4 (``python -m cosim.experiments.table1``). Fewer seeds test a different
 claim: over seeds 1-2 alone, linear N = 7 with IK averages 3.28 m against the report's 3.07 m
 (seeds 1-4: 2.64 m). 48 runs, about 75 s with the two worker processes of ``jobs=2``.
 """
@@ -20,8 +20,8 @@ from typing import Any
 
 import pytest
 
-from cosim.build import ensure_fmu
-from cosim.table1 import REPORT, run_table
+from cosim.experiments.table1 import REPORT, run_table
+from cosim.plant.build import ensure_fmu
 
 pytestmark = pytest.mark.slow
 

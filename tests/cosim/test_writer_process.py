@@ -1,4 +1,4 @@
-"""``[record] writer = "process"``: the log written by a child process (cosim.recording).
+"""``[record] writer = "process"``: the log written by a child process (cosim.log.recording).
 
 Both writers give the same bytes; the promises of RELIABILITY "Logs are never lost or
 half-valid" hold with the child: a hard kill of the run leaves a log the child finished, a
@@ -20,9 +20,9 @@ import numpy as np
 import pytest
 from mcap.reader import make_reader
 
-from cosim import recording
+from cosim.log import recording
+from cosim.log.recording import LogObserver, RecordingError
 from cosim.master import Master, Plant, run
-from cosim.recording import LogObserver, RecordingError
 from cosim.scenario import Scenario, load_scenario
 from tests.cosim.mcap_scan import messages_on_disk
 
@@ -100,7 +100,7 @@ def test_writer_process_is_joined(tmp_path):
     assert log.process is not None and log.process.exitcode == 0
     assert _reaped(log.process.pid)
     meta, _ = _read(tmp_path / "j.mcap")
-    assert meta["cosim.recording"]["status"] == "complete"
+    assert meta["cosim.log.recording"]["status"] == "complete"
 
 
 #: messages that must be on disk in the ``.partial`` (in closed chunks) before a test stops the run
@@ -150,8 +150,8 @@ def test_hard_kill_of_the_run_leaves_a_log_the_child_finished(tmp_path):
     assert out.is_file() and not out.with_name(out.name + ".partial").exists()
     assert _processes_writing(out) == []  # the writer has exited too
     meta, count = _read(out)
-    assert meta["cosim.recording"]["status"] == "aborted"
-    assert "ended without ending the log" in meta["cosim.recording"]["reason"]
+    assert meta["cosim.log.recording"]["status"] == "aborted"
+    assert "ended without ending the log" in meta["cosim.log.recording"]["reason"]
     assert count >= ON_DISK  # what was on disk before the kill is kept
 
 
@@ -165,8 +165,8 @@ def test_ctrl_c_to_the_process_group_is_left_to_the_run(tmp_path):
     assert proc.returncode == 130, err
     assert "interrupted; the log is finished" in err
     meta, count = _read(out)
-    assert meta["cosim.recording"]["status"] == "aborted"
-    assert "interrupted by the user" in meta["cosim.recording"]["reason"]
+    assert meta["cosim.log.recording"]["status"] == "aborted"
+    assert "interrupted by the user" in meta["cosim.log.recording"]["reason"]
     assert count >= ON_DISK
 
 
@@ -206,8 +206,8 @@ def test_error_in_the_writer_process_fails_the_run(tmp_path):
     assert log.process is not None and log.process.exitcode == 1 and _reaped(log.process.pid)
     assert multiprocessing.active_children() == []
     meta, _ = _read(log.path)
-    assert meta["cosim.recording"]["status"] == "aborted"
-    assert "recording failed: ValueError" in meta["cosim.recording"]["reason"]
+    assert meta["cosim.log.recording"]["status"] == "aborted"
+    assert "recording failed: ValueError" in meta["cosim.log.recording"]["reason"]
     assert (tmp_path / "nan-process.layout.json").is_file()
 
 
@@ -216,7 +216,7 @@ def test_the_same_error_inline_raises_it_directly(tmp_path):
     with pytest.raises(ValueError, match="non-finite value nan at key 'vx'"):
         master.run()
     meta, _ = _read(log.path)
-    assert meta["cosim.recording"]["status"] == "aborted"
+    assert meta["cosim.log.recording"]["status"] == "aborted"
 
 
 def test_writer_that_cannot_open_the_log_fails_the_run(tmp_path):
@@ -235,7 +235,7 @@ class SignalTheWriter:
     def __init__(self, log: LogObserver):
         self.log = log
 
-    def start(self, master) -> None:
+    def start(self, info) -> None:
         pass
 
     def observe(self, view) -> None:
@@ -256,7 +256,7 @@ def test_writer_ignores_sigint_and_sigterm(tmp_path):
     result = Master(s, [log, SignalTheWriter(log)]).run()
     assert result.status == "ok" and log.process is not None and log.process.exitcode == 0
     meta, _ = _read(log.path)
-    assert meta["cosim.recording"]["status"] == "complete"
+    assert meta["cosim.log.recording"]["status"] == "complete"
     inline = run(_inline(s), log_path=tmp_path / "inline.mcap")
     assert _messages(log.path) == _messages(inline.log_path)
 
@@ -300,7 +300,7 @@ def test_a_daemonic_process_records_inline(tmp_path):
     proc.join(timeout=60)
     assert proc.exitcode == 0
     meta, _ = _read(tmp_path / "d.mcap")
-    assert meta["cosim.recording"]["status"] == "complete"
+    assert meta["cosim.log.recording"]["status"] == "complete"
 
 
 def test_cli_reports_an_unwritable_log_with_exit_5(tmp_path, capsys):

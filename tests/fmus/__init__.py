@@ -1,4 +1,4 @@
-"""Test FMUs: model folders built with the plant's glue and physics (``cosim.build``) into
+"""Test FMUs: model folders built with the plant's glue and physics (``cosim.plant.build``) into
 ``plant/build/test/<Identifier>.fmu``.
 
 * ``faulty``: FaultyChute, LinearChute plus injected faults (error, fatal, NaN, crash, hang).
@@ -13,7 +13,7 @@ from __future__ import annotations
 
 from pathlib import Path
 
-from cosim.build import build_model_fmu, plant_dir
+from cosim.plant.build import build_model_fmu, plant_dir
 
 __all__ = ["TEST_FMUS", "build_test_fmu", "output_dir"]
 

@@ -19,7 +19,7 @@ from fmpy import extract, read_model_description
 from fmpy.fmi1 import FMICallException
 from fmpy.validation import validate_fmu
 
-from cosim.build import ensure_fmu
+from cosim.plant.build import ensure_fmu
 from tests.plant.conftest import OUTPUTS, Chute, run
 
 #: LinearChute name -> RenamedChute name (every other variable keeps its name)

@@ -11,7 +11,7 @@ import pytest
 from fmpy import extract, read_model_description
 from fmpy.validation import validate_fmu
 
-from cosim.build import ensure_fmu
+from cosim.plant.build import ensure_fmu
 from tests.plant.conftest import OUTPUTS, Chute, run
 
 #: UnicycleChute name -> VendorChute name (every other variable keeps its name)

@@ -21,7 +21,7 @@ from fmpy.fmi2 import (
 )
 from fmpy.logging import addLoggerProxy
 
-from cosim.build import MODELS, ensure_fmu
+from cosim.plant.build import MODELS, ensure_fmu
 
 #: parameters that make a run deterministic and open the canopy at once
 QUIET = {"noise_fraction": 0.0, "wind_sigma": 0.0}

@@ -13,7 +13,7 @@ import pytest
 from fmpy import platform, read_model_description
 from fmpy.validation import validate_fmu
 
-from cosim.build import BuildError, build_fmu, ensure_fmu, fmu_path, is_stale, plant_dir
+from cosim.plant.build import BuildError, build_fmu, ensure_fmu, fmu_path, is_stale, plant_dir
 
 pytestmark = pytest.mark.slow
 
@@ -76,7 +76,7 @@ def test_concurrent_first_runs_build_the_fmu_once_each_waiting(plant_copy):
     """Three processes need the same missing FMU at once (a process pool or two `cosim run`s
     on a fresh clone): one builds under the model's build lock, the others wait and use it."""
     env = {**os.environ, "COSIM_PLANT_DIR": str(plant_copy)}
-    code = "from cosim.build import ensure_fmu; print(ensure_fmu('unicycle'))"
+    code = "from cosim.plant.build import ensure_fmu; print(ensure_fmu('unicycle'))"
     procs = [subprocess.Popen([sys.executable, "-c", code], env=env, stdout=subprocess.PIPE,
                               stderr=subprocess.PIPE, text=True) for _ in range(3)]  # fmt: skip
     results = [p.communicate(timeout=300) for p in procs]

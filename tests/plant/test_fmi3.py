@@ -18,7 +18,7 @@ from fmpy.fmi1 import FMICallException
 from fmpy.fmi3 import FMU3Slave
 from fmpy.validation import validate_fmu
 
-from cosim.build import (
+from cosim.plant.build import (
     MODELS,
     build_model_fmu,
     ensure_fmu,

@@ -10,7 +10,7 @@ import pytest
 from fmpy.fmi1 import FMICallException
 from fmpy.validation import validate_fmu
 
-from cosim.build import MODELS, read_variable_table
+from cosim.plant.build import MODELS, read_variable_table
 
 from .conftest import OUTPUTS, QUIET, run
 

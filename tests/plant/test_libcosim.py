@@ -14,8 +14,8 @@ import pytest
 
 pytest.importorskip("libcosimpy")
 
-from cosim.build import ensure_fmu  # noqa: E402
-from cosim.libcosim_ref import (  # noqa: E402
+from cosim.plant.build import ensure_fmu  # noqa: E402
+from tests.plant.libcosim_ref import (  # noqa: E402
     FmpySwarm,
     LibcosimSwarm,
     communication_times,

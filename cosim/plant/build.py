@@ -112,7 +112,7 @@ class Variable:
 def plant_dir() -> Path:
     """The ``plant/`` source folder (``COSIM_PLANT_DIR`` overrides the repository's)."""
     env = os.environ.get("COSIM_PLANT_DIR")
-    path = Path(env) if env else Path(__file__).resolve().parent.parent / "plant"
+    path = Path(env) if env else Path(__file__).resolve().parents[2] / "plant"
     if not (path / "CMakeLists.txt").is_file():
         raise BuildError(
             f"plant sources not found at {path}: install the project from its repository "
@@ -164,7 +164,7 @@ def read_variable_table(model: str | Path, root: Path | None = None) -> list[Var
             raise BuildError(f"{path}:{number}: not a VAR(...) line of the expected form: {line}")
         if match["unit"] and match["unit"] not in _UNITS:
             raise BuildError(
-                f"{path}:{number}: unit {match['unit']!r} is not in cosim.build._UNITS"
+                f"{path}:{number}: unit {match['unit']!r} is not in cosim.plant.build._UNITS"
             )
         variables.append(
             Variable(
@@ -475,7 +475,7 @@ def _build_locked(model_dir: Path, identifier: str, out_dir: Path, target: Path,
     """The build itself, under the model's build lock."""
     from fmpy import platform, platform_tuple, sharedLibraryExtension
 
-    from . import __version__
+    from .. import __version__
 
     variables = read_variable_table(model_dir, root)
     guid = _guid(identifier, variables, fmi_version)

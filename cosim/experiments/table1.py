@@ -1,6 +1,7 @@
 """The report's Table I (§V-E): the effect of the inverse kinematics, reproduced with ``cosim``.
 
-    python -m cosim.table1 [--seeds 4] [--counts 1 3 5 7 9 11 13] [--models linear unicycle]
+    python -m cosim.experiments.table1 [--seeds 4] [--counts 1 3 5 7 9 11 13]
+                           [--models linear unicycle]
                            [--jobs 2] [--json results.json] [--set KEY=VALUE ...]
 
 For every model, swarm size N and seed, two runs of ``scenarios/table1.toml`` (noise off, free
@@ -34,7 +35,7 @@ from typing import Any
 
 __all__ = ["REPORT", "run_table", "format_table", "check", "main"]
 
-SCENARIO = Path(__file__).resolve().parent.parent / "scenarios" / "table1.toml"
+SCENARIO = Path(__file__).resolve().parents[2] / "scenarios" / "table1.toml"
 
 #: Table I of the report: N -> (dist IK, dist no IK, RMS IK, RMS no IK), per model
 REPORT: dict[str, dict[int, tuple[float, float, float, float]]] = {
@@ -62,8 +63,8 @@ MODES = {"ik": "ik", "no_ik": "same"}
 
 def _one(scenario: str, overrides: list[str]) -> dict[str, Any]:
     """One run in a worker process: its metrics."""
-    from .master import Master
-    from .scenario import load_scenario
+    from ..master import Master
+    from ..scenario import load_scenario
 
     sc = load_scenario(scenario, overrides)
     result = Master(sc, []).run()
@@ -181,7 +182,8 @@ def format_table(rows: list[dict[str, Any]]) -> str:
 
 
 def main(argv: list[str] | None = None) -> int:
-    ap = argparse.ArgumentParser(prog="python -m cosim.table1", description=__doc__.split("\n")[0])
+    ap = argparse.ArgumentParser(prog="python -m cosim.experiments.table1",
+                                 description=__doc__.split("\n")[0])
     ap.add_argument("--seeds", type=int, default=4, help="seeds 1..S (default 4, as the report)")
     ap.add_argument("--counts", type=int, nargs="+", default=[1, 3, 5, 7, 9, 11, 13])
     ap.add_argument("--models", nargs="+", default=["linear", "unicycle"],

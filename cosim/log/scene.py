@@ -1,9 +1,9 @@
 """Foxglove messages for viewing a swarm run (DESIGN §6): pure builders, no I/O.
 
 Every function here turns numpy arrays into Foxglove well-known protobuf messages
-(``foxglove_schemas_protobuf``); the :class:`cosim.recorder.Recorder` writes them. Geometry is in
-the local ENU frame ``"world"``: x east, y north, z up (height above ground), metres. Times are
-integer simulation nanoseconds.
+(``foxglove_schemas_protobuf``); the :class:`cosim.log.recorder.Recorder` writes them. Geometry
+is in the local ENU frame ``"world"``: x east, y north, z up (height above ground), metres.
+Times are integer simulation nanoseconds.
 
 Scene entities carry a lifetime of 0 (they persist until replaced) and keep the same ids from one
 update to the next, so Foxglove replaces them in place:
@@ -23,7 +23,7 @@ argument, so a non-finite number never reaches a log as data.
 The messages logged at every step (scene, transforms, location fixes) are built directly in
 the protobuf wire format, ten to twenty times faster than filling the messages field by field:
 ``*_bytes`` functions return the serialised message, which the recorder logs as it is
-(:meth:`cosim.recorder.Recorder.write_proto_bytes`); the message builders parse that same
+(:meth:`cosim.log.recorder.Recorder.write_proto_bytes`); the message builders parse that same
 encoding, so both give the same message. The wire format allows it simply: a field is a key
 (field number and wire type, taken from the message descriptors) and a value (a varint, 8 bytes
 of a double, or a length and bytes); and the concatenated encodings of one message type decode
@@ -128,7 +128,7 @@ DESIRED_CENTROID_COLOR: RGBA = (0.1, 0.9, 0.9, 1.0)
 _LABEL_COLOR: RGBA = (1.0, 1.0, 1.0, 1.0)
 _TRAIL_ALPHA = 0.7
 
-#: scene entities of the swarm centroid (drawn by cosim.recording)
+#: scene entities of the swarm centroid (drawn by cosim.log.recording)
 CENTROID_TRACK_ID = "centroid/track"
 DESIRED_CENTROID_ID = "centroid/desired"
 

@@ -167,7 +167,7 @@ _FINAL = (("landed", ""), ("centroid_error_m", "m"), ("rms_to_target_m", "m"),
 
 def _recoverable(path: Path) -> str:
     """What a stream reader can still read of ``path``, and what to do about it."""
-    from .recover import scan
+    from ..log.recover import scan
 
     found = scan(path.read_bytes())
     if not found.messages:
@@ -227,7 +227,7 @@ def summarize_log(path: str | Path) -> str:
     lines = [f"{path}",
              f"  {stats.message_count} messages on {stats.channel_count} channels, t = "
              f"{stats.message_start_time / 1e9:g} .. {stats.message_end_time / 1e9:g} s"]
-    run_meta, rec_meta = meta.get("cosim.run", {}), meta.get("cosim.recording", {})
+    run_meta, rec_meta = meta.get("cosim.run", {}), meta.get("cosim.log.recording", {})
     if run_meta:
         lines.append(f"  run {run_meta.get('name')}, seed {run_meta.get('seed')}, "
                      f"run index {run_meta.get('run_index')}")  # fmt: skip

@@ -17,10 +17,10 @@ from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
-from .contract import OUTPUTS
+from ..plant.contract import OUTPUTS
 
 if TYPE_CHECKING:  # pragma: no cover
-    from .master import Master, RunResult, StepView
+    from ..master import RunInfo, RunResult, StepView
 
 __all__ = ["ProgressObserver", "fraction_done"]
 
@@ -44,10 +44,9 @@ class ProgressObserver:
         self.bar: Any = None
         self.started = False
 
-    def start(self, master: Master) -> None:
+    def start(self, info: RunInfo) -> None:
         self.started = True
-        self.end_ns = master.end_ns
-        self.safety = master.safety
+        self.end_ns = info.end_ns
         self.z0_mean: float | None = None
         self.done = 0.0
         self._tenth = -1
@@ -73,7 +72,7 @@ class ProgressObserver:
         if self.bar is not None:
             self.bar.set_postfix_str(
                 f"t = {t_s:.0f} s, landed {landed}/{n}, mean altitude {z_mean:.0f} m, "
-                f"collisions {self.safety.collisions}", refresh=False,
+                f"collisions {view.safety.collisions}", refresh=False,
             )  # fmt: skip
             self.bar.update(round(100 * self.done) - self.bar.n)
         elif int(10 * self.done) > self._tenth:

@@ -1,7 +1,7 @@
 """The live view (``cosim run --live``): the run's topics served on Foxglove's WebSocket
 protocol while it flies, paced to a multiple of real time.
 
-The topics, schemas and messages are the log's: the same :class:`cosim.recording.LogWriter`
+The topics, schemas and messages are the log's: the same :class:`cosim.log.recording.LogWriter`
 writes them, in the run's own process, to a foxglove-sdk context that feeds the WebSocket
 server (and the MCAP file, when the run records). :class:`Pacer` is an observer that holds each
 step back until ``t_sim / speed`` of wall time has passed since the first step (``speed`` 0:
@@ -16,7 +16,7 @@ from dataclasses import dataclass
 from typing import TYPE_CHECKING, Any
 
 if TYPE_CHECKING:  # pragma: no cover
-    from .master import Master, RunResult, StepView
+    from ..master import RunInfo, RunResult, StepView
 
 __all__ = ["LiveView", "Pacer"]
 
@@ -44,7 +44,7 @@ class Pacer:
         self.speed = speed
         self.started: float | None = None
 
-    def start(self, master: Master) -> None:
+    def start(self, info: RunInfo) -> None:
         self.started = None
 
     def observe(self, view: StepView) -> None:

@@ -1,6 +1,6 @@
 """Environment blocks of the master (DESIGN §4 step 2): GPS, compass, relative measurements,
 the communication graph, master-side wind, and the scheduled events (manipulators) that act on
-them. All noise comes from per-agent SeedSequence children (:mod:`cosim.randomness`).
+them. All noise comes from per-agent SeedSequence children (:mod:`cosim.world.randomness`).
 
 Array layout: agents on the first axis, ``truth`` is ``(N, 3)`` positions in the local frame.
 """
@@ -12,8 +12,8 @@ from dataclasses import dataclass
 import numpy as np
 from scipy.spatial import cKDTree
 
+from ..scenario import Scenario, to_ns
 from .randomness import generator
-from .scenario import Scenario, to_ns
 
 __all__ = ["Events", "Sensors", "SensorFrame", "Network", "WindField"]
 

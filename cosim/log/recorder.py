@@ -11,7 +11,7 @@ read logs. Each recorder has its own ``foxglove.Context``, so its channels reach
 JSON messages are encoded by orjson (about 15 times faster than ``json`` for floats; numbers as
 the shortest text that reads back to the same float). The per-step paths are
 :meth:`Recorder.write_json_rows` (one message per row of an array) and
-:meth:`Recorder.write_proto_bytes` (messages serialised by the builders of :mod:`cosim.scene`).
+:meth:`Recorder.write_proto_bytes` (messages serialised by the builders of :mod:`cosim.log.scene`).
 
 Contract of the log:
 
@@ -27,7 +27,7 @@ Contract of the log:
   uncompressed records) and by simulated time: when a message is more than ``chunk_sim_ns`` after
   the first message of the open chunk, the open chunk is written and the file flushed first.
   A metadata record or an attachment also closes the open chunk.
-- Closing adds a metadata record ``cosim.recording`` with ``status`` (``complete`` or
+- Closing adds a metadata record ``cosim.log.recording`` with ``status`` (``complete`` or
   ``aborted``), the abort ``reason`` and the ``message_count``, so a reader can tell a finished
   run from an aborted one.
 
@@ -60,7 +60,7 @@ from mcap.writer import CompressionType
 from mcap_protobuf.schema import build_file_descriptor_set
 from numpy.typing import ArrayLike
 
-from cosim.scene import agent_name
+from cosim.log.scene import agent_name
 
 __all__ = [
     "DEFAULT_CHUNK_SIZE",
@@ -79,7 +79,7 @@ DEFAULT_CHUNK_SIZE = 1024 * 1024
 DEFAULT_CHUNK_SIM_NS = 10_000_000_000
 PARTIAL_SUFFIX = ".partial"
 #: name of the metadata record the recorder adds when it closes
-RECORDING_METADATA = "cosim.recording"
+RECORDING_METADATA = "cosim.log.recording"
 _MAX_TIME_NS = 2**64 - 1
 _TEMPLATE_AGENT = "/chute_00/"
 #: bytes of an MCAP Message record besides its data (opcode, length, channel id, sequence, times)
@@ -299,7 +299,7 @@ class Recorder:
             self._server = foxglove.start_server(name="cosim", host=host, port=port,
                                                  context=self._context)  # fmt: skip
         except Exception as err:  # noqa: BLE001 - the SDK raises its own kinds: one answer
-            from cosim.outputs import OutputError
+            from cosim.log.outputs import OutputError
 
             raise OutputError(f"cannot serve the live view on {host}:{port}: {err} (another "
                               "--live run? choose --live-port)") from None  # fmt: skip
@@ -466,7 +466,7 @@ class Recorder:
         check_finite : bool, optional
             Walk the message and reject NaN/inf in float fields. Costs about 4 us per
             sub-message (a SceneUpdate with 10 000 trail points: ~40 ms against ~1 ms to
-            serialise); the builders in :mod:`cosim.scene` already check their inputs, so a
+            serialise); the builders in :mod:`cosim.log.scene` already check their inputs, so a
             caller logging their output at a high rate may pass False.
         """
         if self._closed:
@@ -489,10 +489,11 @@ class Recorder:
     def write_proto_bytes(
         self, topic: str, message_type: type[ProtoMessage], data: bytes, log_time_ns: int
     ) -> None:
-        """Write a serialised protobuf message, e.g. from :func:`cosim.scene.scene_update_bytes`.
+        """Write a serialised protobuf message (e.g. from
+        :func:`cosim.log.scene.scene_update_bytes`).
 
         Like :meth:`write_proto` with ``check_finite=False``, without building the message:
-        ``data`` is logged as it is. For the ``*_bytes`` builders of :mod:`cosim.scene`, which
+        ``data`` is logged as it is. For the ``*_bytes`` builders of :mod:`cosim.log.scene`, which
         check their inputs (no NaN/inf reaches the encoding).
 
         Parameters

@@ -22,7 +22,7 @@ Topics (JSON unless noted; log time = simulation time):
 Two parts, so that the log can be written on another core: each step, the run takes from the
 step's view what the log needs, raw arrays and short lists (:func:`step_record` gives a
 :class:`StepRecord`); a :class:`LogWriter` turns the records into messages and owns the
-:class:`cosim.recorder.Recorder`. ``[record] writer`` says where the writer runs:
+:class:`cosim.log.recorder.Recorder`. ``[record] writer`` says where the writer runs:
 
 - "process" (default): in a child process (:class:`WriterProcess`; forked on Linux, spawned
   elsewhere), fed one pickled record per step through a pipe whose blocking send bounds what is
@@ -58,9 +58,9 @@ from foxglove_schemas_protobuf.FrameTransforms_pb2 import FrameTransforms
 from foxglove_schemas_protobuf.LocationFix_pb2 import LocationFix
 from foxglove_schemas_protobuf.SceneUpdate_pb2 import SceneUpdate
 
-from . import __version__
-from .contract import KIND_INPUTS
-from .landing import landing_errors
+from .. import __version__
+from ..plant.contract import KIND_INPUTS
+from ..world.landing import landing_errors
 from .recorder import Recorder, write_layout
 from .scene import (
     CENTROID_COLOR,
@@ -82,7 +82,7 @@ from .scene import (
 )
 
 if TYPE_CHECKING:
-    from .master import Master, RunResult, StepView
+    from ..master import RunInfo, RunResult, StepView
 
 __all__ = [
     "BeliefsRecord",
@@ -189,19 +189,6 @@ def _package_versions() -> dict[str, str]:
     return out
 
 
-def _fmu_versions(master: Master) -> dict[str, str]:
-    plant = master.plant
-    if plant is None:
-        return {}
-    md = plant.file.md
-    return {
-        "fmu": plant.file.name,
-        "fmu_guid": str(getattr(md, "guid", None) or getattr(md, "instantiationToken", "")),
-        "fmu_generation_tool": str(md.generationTool or ""),
-        "fmi_version": md.fmiVersion,
-    }
-
-
 # ---------------------------------------------------------------------- what is recorded
 
 
@@ -227,9 +214,9 @@ class LogSetup:
     live: tuple[str, int] | None = None  # (host, port) of the live view's WebSocket server
 
     @classmethod
-    def of(cls, master: Master, path: Path | None, scenario_text: str | None,
+    def of(cls, info: RunInfo, path: Path | None, scenario_text: str | None,
            live: tuple[str, int] | None = None) -> LogSetup:  # fmt: skip
-        s = master.scenario
+        s = info.scenario
         resolved = s.resolved()
         import tomli_w
 
@@ -237,19 +224,19 @@ class LogSetup:
                         tomli_w.dumps(resolved).encode())]  # fmt: skip
         if scenario_text is not None:
             attachments.append(("scenario.toml", "application/toml", scenario_text.encode()))
-        run_meta = {"seed": str(s.run.seed), "run_index": str(master.run_index), "name": s.name,
+        run_meta = {"seed": str(s.run.seed), "run_index": str(info.run_index), "name": s.name,
                     "scenario": json.dumps(resolved, sort_keys=True)}  # fmt: skip
         decimation = s.record.decimation
         return cls(
-            path=Path(path) if path is not None else Path("(no file)"), n=master.n,
+            path=Path(path) if path is not None else Path("(no file)"), n=info.n,
             file=path is not None, live=live, groups=frozenset(s.record.groups),
             decimation=decimation,
-            kind=master.plant.kind if master.plant else "linear",
+            kind=info.kind,
             origin=tuple(s.swarm.origin_lla), target=tuple(float(v) for v in s.swarm.target_m),
             trail_len=max(1, round(s.record.trail_s / s.run.step_s / decimation)),
-            canopy_radius_m=master.model.body_radius_m, kappa=master.model.kappa,
-            run_metadata=run_meta, onboard_metadata=master.model_report.metadata(),
-            fmu_versions=_fmu_versions(master),
+            canopy_radius_m=info.model.body_radius_m, kappa=info.model.kappa,
+            run_metadata=run_meta, onboard_metadata=info.model_report.metadata(),
+            fmu_versions=dict(info.fmu),
             attachments=tuple(attachments),
         )  # fmt: skip
 
@@ -348,9 +335,8 @@ class StepRecord(NamedTuple):
     safety: tuple[float, int, int] = (-1.0, 0, 0)
 
 
-def step_record(setup: LogSetup, view: StepView, safety: Any) -> StepRecord | None:
-    """The record of ``view`` (``safety``: the run's SafetyMonitor); None when nothing of this
-    step goes to the log."""
+def step_record(setup: LogSetup, view: StepView) -> StepRecord | None:
+    """The record of ``view``; None when nothing of this step goes to the log."""
     events = view.events
     encounters = [(e.kind, e.i, e.j) for e in view.encounters]
     if view.k % setup.decimation:
@@ -367,6 +353,7 @@ def step_record(setup: LogSetup, view: StepView, safety: Any) -> StepRecord | No
             b.self_pre, b.self_pre_cov, b.heading, b.gps_nis, b.compass_nis, b.mean,
             np.diagonal(b.cov, axis1=2, axis2=3), b.self_post_cov, b.known, b.centroid,
         )  # fmt: skip
+    safety = view.safety
     min_sep = float(safety.min_separation_m) if np.isfinite(safety.min_separation_m) else -1.0
     avoid = None
     if view.avoidance is not None and "avoidance" in groups:
@@ -390,7 +377,7 @@ def step_record(setup: LogSetup, view: StepView, safety: Any) -> StepRecord | No
 
 class LogWriter:
     """Turns step records into the messages of the log (topics of the module docstring);
-    owns the :class:`cosim.recorder.Recorder`. The same code in both writer modes."""
+    owns the :class:`cosim.log.recorder.Recorder`. The same code in both writer modes."""
 
     def __init__(self, setup: LogSetup):
         self.setup = setup
@@ -699,10 +686,9 @@ class LogObserver:
         """The Recorder, when it lives in this process (inline mode)."""
         return self.log_writer.recorder if self.log_writer is not None else None
 
-    def start(self, master: Master) -> None:
-        self.master = master
-        self.setup = setup = LogSetup.of(master, self.path, self.scenario_text, self.live)
-        mode = self.writer or master.scenario.record.writer
+    def start(self, info: RunInfo) -> None:
+        self.setup = setup = LogSetup.of(info, self.path, self.scenario_text, self.live)
+        mode = self.writer or info.scenario.record.writer
         if mode == "process" and multiprocessing.current_process().daemon:
             mode = "inline"
         self.mode = mode
@@ -713,7 +699,7 @@ class LogObserver:
 
     def observe(self, view: StepView) -> None:
         assert self.setup is not None
-        record = step_record(self.setup, view, self.master.safety)
+        record = step_record(self.setup, view)
         if record is None:
             return
         if self.process is not None:
@@ -727,7 +713,7 @@ class LogObserver:
         layout; an error ending the log is raised after the layout is written."""
         if self.setup is None:
             return
-        t = self.master.t_ns
+        t = result.end_ns
         failure: BaseException | None = None
         try:
             if self.process is not None:

@@ -5,7 +5,7 @@ the kill is on disk (chunks close by size and every ``chunk_sim_ns`` of simulate
 chunk being written and the summary are not. :func:`scan` reads such a file front to back with
 the stream reader and keeps every complete record; :func:`recover` writes those records into a
 new, finished and indexed MCAP (schemas, channels, messages in their order, metadata and
-attachments), with the ``cosim.recording`` metadata saying ``recovered`` and how much was
+attachments), with the ``cosim.log.recording`` metadata saying ``recovered`` and how much was
 kept. The same works on a finished log whose tail is corrupt.
 """
 
@@ -167,7 +167,7 @@ def default_output(path: Path) -> Path:
 def recover(path: Path, out: Path | None = None, *, overwrite: bool = False) -> tuple[Path, Scan]:
     """Write every readable message of ``path`` into a finished, indexed MCAP ``out``.
 
-    Its ``cosim.recording`` metadata has ``status = recovered``, the ``message_count``, the
+    Its ``cosim.log.recording`` metadata has ``status = recovered``, the ``message_count``, the
     source file and why reading stopped; the other metadata and attachments are copied.
 
     Raises
