@@ -208,6 +208,43 @@ class Onboard:
     guidance: Any = None
     avoidance: Any = None
 
+    def commands(self, t_s: float, truth: np.ndarray, beliefs: Any, previous: np.ndarray | None
+                 ) -> tuple[np.ndarray, Any, Any]:  # fmt: skip
+        """Steps 4-6 (avoidance, guidance, low level): the commands (N, 3) for the next step,
+        the avoidance outputs and the guidance outputs (None where off).
+
+        truth : (N, 8), used only without localization; beliefs : this step's localization
+        output (None before the first step: each agent knows only itself); previous : (N, 3)
+        the commands being applied (their brake gives the current sink rate).
+        """
+        localization, guidance, avoidance = self.localization, self.guidance, self.avoidance
+        if localization is None:
+            pos, heading = truth[:, :3], truth[:, 6]
+        elif beliefs is None:
+            pos, heading = localization.filters.position, localization.filters.heading
+        else:
+            pos, heading = beliefs.self_post, beliefs.heading
+        if guidance is None or (guidance.cfg.mode == "direct" and avoidance is None):
+            return self.direct.step(pos, heading), None, None
+        from controllers.avoidance import exact_beliefs
+
+        if localization is None:
+            mean, cov, known = exact_beliefs(truth[:, :3])
+        elif beliefs is None:
+            n = len(truth)
+            mean, cov, known = np.zeros((n, n, 3)), np.zeros((n, n, 3, 3)), np.eye(n, dtype=bool)
+            mean[np.arange(n), np.arange(n)] = pos
+            cov[np.arange(n), np.arange(n)] = localization.filters.position_cov
+        else:
+            mean, cov, known = beliefs.mean, beliefs.cov, beliefs.known
+        phase = truth[:, 7].astype(int)
+        sink = self.model.sink_open_mps - (0.0 if previous is None else previous[:, 2])
+        guided = guidance.step(t_s, phase, mean, known, sink, cov)
+        if avoidance is None:
+            return self.direct.step(pos, heading, guided.goals), None, guided
+        out = avoidance.step(guided.goals, heading, phase, mean, cov, known)
+        return out.commands, out, guided
+
 
 class NoCommands:
     """Guidance mode "none": zero commands (no steering, no braking)."""

@@ -16,7 +16,7 @@ from dataclasses import dataclass
 from typing import TYPE_CHECKING, Any
 
 if TYPE_CHECKING:  # pragma: no cover
-    from ..master import RunInfo, RunResult, StepView
+    from ..signals import RunInfo, RunResult, StepView
 
 __all__ = ["LiveView", "Pacer"]
 

@@ -20,7 +20,7 @@ import numpy as np
 from ..plant.contract import OUTPUTS
 
 if TYPE_CHECKING:  # pragma: no cover
-    from ..master import RunInfo, RunResult, StepView
+    from ..signals import RunInfo, RunResult, StepView
 
 __all__ = ["ProgressObserver", "fraction_done"]
 

@@ -82,7 +82,7 @@ from .scene import (
 )
 
 if TYPE_CHECKING:
-    from ..master import RunInfo, RunResult, StepView
+    from ..signals import RunInfo, RunResult, StepView
 
 __all__ = [
     "BeliefsRecord",

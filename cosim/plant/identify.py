@@ -43,7 +43,7 @@ class IdentifyError(RuntimeError):
 
 def identify(scenario: Scenario, release: np.ndarray, run_index: int = 0) -> dict[str, float]:
     """The onboard model's values as the probe measures them (see the module docstring)."""
-    from ..master import Plant
+    from .adapter import Plant
 
     start = np.array(release[:1], float)
     start[0, 2] = max(start[0, 2], 0.0) + PROBE_HEIGHT_M
