@@ -220,7 +220,7 @@ class Localization:
             self.shared_u[i, j] = commands[j]
             self.shared_heading[i, j] = f.heading[j]
             self.shared_vz[i, j] = vz_own[j]
-            self.heading_var[i, j] = f.P[j, 3, 3] if f.P.shape[-1] > 3 else 0.0
+            self.heading_var[i, j] = f.heading_var[j]
         mean[idx, idx] = own
         cov[idx, idx] = own_cov
         known[idx, idx] = True

@@ -665,6 +665,11 @@ class SelfLocalization:
         """(N,) heading estimates (rad, [-π, π); 0 for the linear kind)."""
         return self.x[:, ITHETA]
 
+    @property
+    def heading_var(self) -> np.ndarray:
+        """(N,) variances of the heading estimates (rad²), for who tracks these agents."""
+        return self.P[:, ITHETA, ITHETA]
+
     def _set(self, i: int, x: np.ndarray, P: np.ndarray) -> None:
         f = self.filters[i]
         f.x = x

@@ -29,11 +29,11 @@ from controllers.lowlevel import (
     closest_point,
     ice_cream_cone,
     linear_velocity,
-    simulate_unicycle,
     unicycle_command,
     vertical_brake,
     weighted_centroid,
 )
+from tests.controllers.unicycle_sim import simulate_unicycle
 
 SIGMA = math.sqrt(1e3)  # report: Σ = 1e3 I
 OMEGA_MAX = math.pi / 6
