@@ -23,6 +23,7 @@ import numpy as np
 
 from .onboard import ModelReport, build_blocks, model_for
 from .plant.adapter import NS, Plant, place_release
+from .plant.contract import HEADING, LANDED, PHASE, POS
 from .plant.fmu import PlantError
 from .scenario import Scenario, to_ns
 from .signals import Observer, RunInfo, RunResult, SafetyFigures, StepView
@@ -87,14 +88,15 @@ class Master:
         return model_for(self.scenario, self.plant, self.release, self.run_index)
 
     def _environment(self, k: int, t_ns: int) -> tuple[SensorFrame, np.ndarray]:
-        pos = self.truth[:, :3]
-        frame = self.sensors.measure(k, pos, self.truth[:, 6], self.events.mask("gps_outage", t_ns))
+        pos = self.truth[:, POS]
+        frame = self.sensors.measure(k, pos, self.truth[:, HEADING],
+                                     self.events.mask("gps_outage", t_ns))
         links = self.network.links(pos, self.events.mask("link_loss", t_ns))
         return frame, links
 
     def _event_log(self, t_ns: int, before: np.ndarray | None) -> list[tuple[str, str, int | None]]:
-        return event_texts(self.truth[:, 7].astype(int), before, self.events.starting(t_ns),
-                           self.events.ending(t_ns))  # fmt: skip
+        return event_texts(self.truth[:, PHASE].astype(int), before,
+                           self.events.starting(t_ns), self.events.ending(t_ns))  # fmt: skip
 
     def run(self) -> RunResult:
         started = time.perf_counter()
@@ -110,7 +112,7 @@ class Master:
             for obs in self.observers:
                 obs.start(self.info)
             self.truth = self.plant.truth()
-            previous = self.truth[:, :3].copy()
+            previous = self.truth[:, POS].copy()
             wind = np.zeros((self.n, 3))
             frame, links = self._environment(0, 0)
             blocks = build_blocks(self.scenario, self.model, self.truth, self.run_index)
@@ -122,7 +124,7 @@ class Master:
                             self._safety())  # fmt: skip
             for obs in self.observers:
                 obs.observe(view)
-            while self.t_ns < self.end_ns and not np.all(self.truth[:, 7] == 3):
+            while self.t_ns < self.end_ns and not np.all(self.truth[:, PHASE] == LANDED):
                 if self.stop is not None and self.stop.is_set():
                     raise KeyboardInterrupt
                 t0 = self.t_ns
@@ -131,12 +133,12 @@ class Master:
                 self.plant.step(t0, self.step_ns)
                 self.k += 1
                 self.t_ns = t0 + self.step_ns
-                phase_before = self.truth[:, 7].astype(int)
-                previous = self.truth[:, :3].copy()
+                phase_before = self.truth[:, PHASE].astype(int)
+                previous = self.truth[:, POS].copy()
                 self.truth = self.plant.truth()  # 2. truth, sensors, graph
                 frame, links = self._environment(self.k, self.t_ns)
                 if localization is not None:  # 3. localization
-                    phase_after = self.truth[:, 7].astype(int)
+                    phase_after = self.truth[:, PHASE].astype(int)
                     beliefs = localization.step(commands, phase_before, phase_after, frame.gps,
                                                 frame.gps_valid, frame.compass, frame.rel_pairs,
                                                 frame.rel_offset, links)  # fmt: skip
@@ -144,7 +146,7 @@ class Master:
                 # 4-6. avoidance, guidance, low level
                 commands, avoid, guided = blocks.commands(self.t_ns / NS, self.truth, beliefs,
                                                           commands)  # fmt: skip
-                encounters = self.safety.observe(self.t_ns, previous, self.truth[:, :3])
+                encounters = self.safety.observe(self.t_ns, previous, self.truth[:, POS])
                 events = self._event_log(self.t_ns, phase_before)
                 if avoid is not None:
                     for i in np.flatnonzero(avoid.emergency & ~emergency_before):

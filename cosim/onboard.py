@@ -36,6 +36,7 @@ import numpy as np
 
 from controllers.model import OnboardModel, SinkParams
 
+from .plant.contract import HEADING, PHASE, POS
 from .scenario import Scenario
 from .world.randomness import generator
 
@@ -219,7 +220,7 @@ class Onboard:
         """
         localization, guidance, avoidance = self.localization, self.guidance, self.avoidance
         if localization is None:
-            pos, heading = truth[:, :3], truth[:, 6]
+            pos, heading = truth[:, POS], truth[:, HEADING]
         elif beliefs is None:
             pos, heading = localization.filters.position, localization.filters.heading
         else:
@@ -229,7 +230,7 @@ class Onboard:
         from controllers.avoidance import exact_beliefs
 
         if localization is None:
-            mean, cov, known = exact_beliefs(truth[:, :3])
+            mean, cov, known = exact_beliefs(truth[:, POS])
         elif beliefs is None:
             n = len(truth)
             mean, cov, known = np.zeros((n, n, 3)), np.zeros((n, n, 3, 3)), np.eye(n, dtype=bool)
@@ -237,7 +238,7 @@ class Onboard:
             cov[np.arange(n), np.arange(n)] = localization.filters.position_cov
         else:
             mean, cov, known = beliefs.mean, beliefs.cov, beliefs.known
-        phase = truth[:, 7].astype(int)
+        phase = truth[:, PHASE].astype(int)
         sink = self.model.sink_open_mps - (0.0 if previous is None else previous[:, 2])
         guided = guidance.step(t_s, phase, mean, known, sink, cov)
         if avoidance is None:
@@ -279,9 +280,9 @@ def build_blocks(scenario: Scenario, model: OnboardModel, truth: np.ndarray,
                         rel_sigma_m=s.sensors.relative.sigma_m)  # fmt: skip
         rng = generator(s.run.seed, run_index, "controller")
         n = len(truth)
-        x0 = truth[:, :3] + s.localization.p0_sigma_m * rng.standard_normal((n, 3))
+        x0 = truth[:, POS] + s.localization.p0_sigma_m * rng.standard_normal((n, 3))
         x0[:, 2] = np.maximum(x0[:, 2], 0.0)
-        h0 = truth[:, 6] + s.sensors.compass.sigma_rad * rng.standard_normal(n)
+        h0 = truth[:, HEADING] + s.sensors.compass.sigma_rad * rng.standard_normal(n)
         out.localization = Localization(cfg, x0, h0)
     if mode != "none":
         out.guidance = Guidance(config_of(GuidanceConfig, s.guidance, target_xy=target, dt=dt,

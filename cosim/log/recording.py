@@ -59,7 +59,7 @@ from foxglove_schemas_protobuf.LocationFix_pb2 import LocationFix
 from foxglove_schemas_protobuf.SceneUpdate_pb2 import SceneUpdate
 
 from .. import __version__
-from ..plant.contract import KIND_INPUTS
+from ..plant.contract import HEADING, KIND_INPUTS, LANDED, PHASE, POS
 from ..world.landing import landing_errors
 from .recorder import Recorder, write_layout
 from .scene import (
@@ -436,7 +436,7 @@ class LogWriter:
         n = self.n
         truth = record.truth
         assert truth is not None
-        pos = truth[:, :3]
+        pos = truth[:, POS]
         centroid = pos.mean(axis=0)  # the true centroid, at the mean altitude
         self._append_trail(pos, centroid)
         topics = self.topics
@@ -494,7 +494,7 @@ class LogWriter:
             )
         if "metrics" in self.groups:
             min_sep, collisions, near_misses = record.safety
-            landed = truth[:, 7] == 3
+            landed = truth[:, PHASE] == LANDED
             centroid_error, rms = landing_errors(pos[:, :2], landed, self.target_xy)
             rec.write_json("/swarm/metrics", "cosim.SwarmMetrics", METRICS_SCHEMA, {
                 "landed": int(np.count_nonzero(landed)), "min_separation_m": min_sep,
@@ -508,7 +508,7 @@ class LogWriter:
             scene = scene_update_bytes(
                 t,
                 pos,
-                truth[:, 7].astype(int),
+                truth[:, PHASE].astype(int),
                 self.trail[:n, : self.trail_count],
                 self.target,
                 record.links,
@@ -517,7 +517,7 @@ class LogWriter:
             )
             rec.write_proto_bytes(SCENE_TOPIC, SceneUpdate, scene, t)
             rec.write_proto_bytes(TRANSFORMS_TOPIC, FrameTransforms,
-                                  frame_transforms_bytes(t, pos, truth[:, 6]), t)  # fmt: skip
+                                  frame_transforms_bytes(t, pos, truth[:, HEADING]), t)  # fmt: skip
             fixes = location_fixes_bytes(t, self.origin, pos, self.names)
             for topic, fix in zip(topics["location"], fixes, strict=True):
                 rec.write_proto_bytes(topic, LocationFix, fix, t)
@@ -596,8 +596,8 @@ class LogWriter:
         sig_post = np.sqrt(np.diagonal(b.self_post_cov, axis1=1, axis2=2))
         rec.write_json_rows(topics["estimate_fused"], "cosim.FusedEstimate", FUSED_SCHEMA,
                             FUSED_FIELDS, np.hstack([post, sig_post]), t)  # fmt: skip
-        err = post - truth[:, :3]
-        err_pre = np.linalg.norm(b.self_pre - truth[:, :3], axis=1)
+        err = post - truth[:, POS]
+        err_pre = np.linalg.norm(b.self_pre - truth[:, POS], axis=1)
         errors = np.column_stack([np.hypot(err[:, 0], err[:, 1]), np.abs(err[:, 2]),
                                   np.linalg.norm(err, axis=1), err_pre])  # fmt: skip
         rec.write_json_rows(topics["estimate_error"], "cosim.EstimateError", ERROR_SCHEMA,

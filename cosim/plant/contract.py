@@ -64,6 +64,10 @@ INTEGER_TYPES = {"Integer", "Int8", "UInt8", "Int16", "UInt16", "Int32", "UInt32
                  "UInt64", "Enumeration"}  # fmt: skip
 #: the contract's phases in their order: phase i of the contract is PHASES[i]
 PHASES = ("free_fall", "opening", "open", "landed")
+#: the columns of a truth array (N, 8) (the plant's outputs in OUTPUTS order), by name
+POS = slice(OUTPUTS.index("x"), OUTPUTS.index("z") + 1)
+HEADING, PHASE = OUTPUTS.index("heading"), OUTPUTS.index("phase")
+LANDED = PHASES.index("landed")
 _PHASE_WORDS = {"free_fall": "free fall", "opening": "canopy opening", "open": "open",
                 "landed": "landed"}  # fmt: skip
 

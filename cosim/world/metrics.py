@@ -8,14 +8,14 @@ from typing import Any
 
 import numpy as np
 
-from ..plant.contract import PHASES
+from ..plant.contract import LANDED, PHASE, PHASES, POS
 from .landing import landing_errors
 from .safety import SafetyMonitor
 
 __all__ = ["LocalizationErrors", "run_metrics", "event_texts"]
 
 NS = 1_000_000_000
-OPEN, LANDED = PHASES.index("open"), PHASES.index("landed")
+OPEN = PHASES.index("open")
 
 
 class LocalizationErrors:
@@ -29,8 +29,8 @@ class LocalizationErrors:
 
     def add(self, out: Any, truth: np.ndarray) -> None:
         """out : a LocalizationOutput (self_post, known, mean); truth : (N, 8)."""
-        pos = truth[:, :3]
-        open_ = truth[:, 7] == OPEN
+        pos = truth[:, POS]
+        open_ = truth[:, PHASE] == OPEN
         self.self_sq += float(np.sum((out.self_post - pos)[open_] ** 2))
         self.self_count += int(open_.sum())
         i, j = np.nonzero(out.known & ~np.eye(self.n, dtype=bool))
@@ -50,7 +50,7 @@ def run_metrics(truth: np.ndarray, target_xy: np.ndarray, safety: SafetyMonitor,
                 errors: LocalizationErrors, *, steps: int, t_ns: int, wall_s: float, seed: int,
                 run_index: int) -> dict[str, Any]:  # fmt: skip
     """The metrics of a run (the README's ``--metrics`` keys)."""
-    landed = truth[:, 7] == LANDED
+    landed = truth[:, PHASE] == LANDED
     centroid_error, rms = landing_errors(truth[:, :2], landed, target_xy)
     own, others = errors.rmse()
     min_sep = float(safety.min_separation_m) if np.isfinite(safety.min_separation_m) else None
