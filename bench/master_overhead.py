@@ -28,6 +28,7 @@ Targets: cosim within 1.5x of libcosim; recording on vs off <= 1.3x at 13 agents
 from __future__ import annotations
 
 import argparse
+import sys
 import tempfile
 import time
 from pathlib import Path
@@ -37,7 +38,9 @@ import numpy as np
 from cosim.master import run
 from cosim.plant.build import ensure_fmu
 from cosim.scenario import load_scenario
-from tests.plant.libcosim_ref import FmpySwarm, LibcosimSwarm
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))  # bench/ uses the tests' references
+from tests.plant.libcosim_ref import FmpySwarm, LibcosimSwarm  # noqa: E402
 
 OUTPUTS = ["x", "y", "z", "vx", "vy", "vz", "heading"]
 INPUTS = ["v_cmd", "omega_cmd", "brake_cmd"]

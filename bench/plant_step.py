@@ -26,11 +26,14 @@ import os
 import platform
 import sys
 import time
+from pathlib import Path
 
 import numpy as np
 
 from cosim.plant.build import ensure_fmu
-from tests.plant.libcosim_ref import FmpySwarm, LibcosimSwarm
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))  # bench/ uses the tests' references
+from tests.plant.libcosim_ref import FmpySwarm, LibcosimSwarm  # noqa: E402
 
 COMMANDS = {"linear": {"vx_cmd": 3.0, "vy_cmd": -2.0}, "unicycle": {"v_cmd": 8.0, "omega_cmd": 0.1}}
 OUTPUTS = ["x", "y", "z", "vx", "vy", "vz", "heading"]
