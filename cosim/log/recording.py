@@ -38,6 +38,8 @@ Both write the same bytes for the same scenario and seed (``tests/cosim/test_wri
 
 from __future__ import annotations
 
+import dataclasses
+import functools
 import json
 import math
 import multiprocessing
@@ -61,6 +63,7 @@ from foxglove_schemas_protobuf.SceneUpdate_pb2 import SceneUpdate
 from .. import __version__
 from ..plant.contract import HEADING, KIND_INPUTS, LANDED, PHASE, POS
 from ..world.landing import landing_errors
+from . import topics as flat
 from .recorder import Recorder, write_layout
 from .scene import (
     CENTROID_COLOR,
@@ -105,14 +108,6 @@ def _object_schema(title: str, fields: dict[str, str]) -> dict[str, Any]:
     }
 
 
-TRUTH_FIELDS = ("x", "y", "z", "vx", "vy", "vz", "heading", "phase")
-TRUTH_SCHEMA = _object_schema(
-    "cosim.Truth",
-    {"x": "number", "y": "number", "z": "number", "vx": "number", "vy": "number",
-     "vz": "number", "heading": "number", "phase": "integer"},
-)  # fmt: skip
-GPS_SCHEMA = _object_schema("cosim.GpsFix", {"x": "number", "y": "number", "z": "number"})
-COMPASS_SCHEMA = _object_schema("cosim.Compass", {"heading": "number"})
 RELATIVE_SCHEMA = {
     "title": "cosim.Relative",
     "type": "object",
@@ -121,9 +116,6 @@ RELATIVE_SCHEMA = {
         "offsets": {"type": "array", "items": {"type": "array", "items": {"type": "number"}}},
     },
 }
-CENTROID_SCHEMA = _object_schema(
-    "cosim.Centroid", {"x": "number", "y": "number", "z": "number", "target_error_m": "number"}
-)
 GRAPH_SCHEMA = {
     "title": "cosim.Graph",
     "type": "object",
@@ -132,16 +124,6 @@ GRAPH_SCHEMA = {
         "count": {"type": "integer"},
     },
 }
-ESTIMATE_FIELDS = ("x", "y", "z", "heading", "sigma_x", "sigma_y", "sigma_z", "gps_nis",
-                   "compass_nis")  # fmt: skip
-ESTIMATE_SCHEMA = _object_schema("cosim.Estimate", {k: "number" for k in ESTIMATE_FIELDS})
-FUSED_FIELDS = ("x", "y", "z", "sigma_x", "sigma_y", "sigma_z")
-FUSED_SCHEMA = _object_schema("cosim.FusedEstimate", {k: "number" for k in FUSED_FIELDS})
-ERROR_FIELDS = ("horizontal", "vertical", "total", "pre_consensus_total")
-ERROR_SCHEMA = _object_schema("cosim.EstimateError", {k: "number" for k in ERROR_FIELDS})
-CENTROID_EST_FIELDS = ("x", "y", "z", "target_error_m")
-CENTROID_EST_SCHEMA = _object_schema("cosim.CentroidEstimate",
-                                     {k: "number" for k in CENTROID_EST_FIELDS})  # fmt: skip
 BELIEFS_SCHEMA = {
     "title": "cosim.Beliefs",
     "type": "object",
@@ -151,14 +133,14 @@ BELIEFS_SCHEMA = {
         "sigmas": {"type": "array", "items": {"type": "array", "items": {"type": "number"}}},
     },
 }
+@functools.cache
+def _schema(signal: type) -> dict[str, Any]:
+    return flat.schema(signal)
+
+
 ELLIPSE_COLOR = (1.0, 0.85, 0.1, 0.9)
 CELL_COLOR = (0.2, 0.9, 0.4, 0.9)
 CONE_COLOR = (0.9, 0.3, 0.9, 0.8)
-AVOIDANCE_FIELDS = ("z_min", "centroid_x", "centroid_y", "goal_x", "goal_y", "emergency",
-                    "cell_area_m2")  # fmt: skip
-AVOIDANCE_SCHEMA = _object_schema(
-    "cosim.Avoidance", {**{k: "number" for k in AVOIDANCE_FIELDS}, "emergency": "integer"}
-)
 _XY_SCHEMA = {"type": "object", "properties": {"x": {"type": "number"}, "y": {"type": "number"}}}
 _GUIDANCE_XY = ("centroid", "desired_centroid", "ik_target", "input")
 GUIDANCE_SCHEMA = {
@@ -172,11 +154,6 @@ GUIDANCE_SCHEMA = {
         "ik_error_m": {"type": "number"}, "airborne_share": {"type": "number"},
     },
 }  # fmt: skip
-METRICS_SCHEMA = _object_schema(
-    "cosim.SwarmMetrics",
-    {"landed": "integer", "min_separation_m": "number", "collisions": "integer",
-     "near_misses": "integer", "centroid_error_m": "number", "rms_to_target_m": "number"},
-)  # fmt: skip
 
 
 def _package_versions() -> dict[str, str]:
@@ -441,19 +418,15 @@ class LogWriter:
         self._append_trail(pos, centroid)
         topics = self.topics
         if "truth" in self.groups:
-            rec.write_json_rows(
-                topics["truth"], "cosim.Truth", TRUTH_SCHEMA, TRUTH_FIELDS, truth, t
-            )
+            self._rows(topics["truth"], flat.Truth, truth, t)
         if "commands" in self.groups:
             rec.write_json_rows(topics["command"], self.command_schema["title"],
                                 self.command_schema, self.command_fields,
                                 np.hstack([record.commands, record.wind]), t)  # fmt: skip
         if "sensors" in self.groups:
             valid = np.flatnonzero(record.gps_valid).tolist()
-            rec.write_json_rows([topics["gps"][i] for i in valid], "cosim.GpsFix", GPS_SCHEMA,
-                                ("x", "y", "z"), record.gps[valid], t)  # fmt: skip
-            rec.write_json_rows(topics["compass"], "cosim.Compass", COMPASS_SCHEMA, ("heading",),
-                                record.compass[:, None], t)  # fmt: skip
+            self._rows([topics["gps"][i] for i in valid], flat.GpsFix, record.gps[valid], t)
+            self._rows(topics["compass"], flat.Compass, record.compass[:, None], t)
             agents: list[list[int]] = [[] for _ in range(self.n)]
             offsets: list[list[list[float]]] = [[] for _ in range(self.n)]
             for (i, j), offset in zip(record.rel_pairs.tolist(), record.rel_offset.tolist(),
@@ -480,9 +453,8 @@ class LogWriter:
         cx, cy, cz = centroid.tolist()
         if record.guidance is not None:
             extra += self._write_guidance(rec, t, record.guidance, cz)
-        rec.write_json("/swarm/centroid", "cosim.Centroid", CENTROID_SCHEMA, {
-            "x": cx, "y": cy, "z": cz,
-            "target_error_m": math.hypot(cx - self.target[0], cy - self.target[1])}, t)  # fmt: skip
+        self._one("/swarm/centroid", flat.Centroid(
+            cx, cy, cz, math.hypot(cx - self.target[0], cy - self.target[1])), t)  # fmt: skip
         if "graph" in self.groups:
             links = record.links.tolist()
             rec.write_json(
@@ -496,10 +468,9 @@ class LogWriter:
             min_sep, collisions, near_misses = record.safety
             landed = truth[:, PHASE] == LANDED
             centroid_error, rms = landing_errors(pos[:, :2], landed, self.target_xy)
-            rec.write_json("/swarm/metrics", "cosim.SwarmMetrics", METRICS_SCHEMA, {
-                "landed": int(np.count_nonzero(landed)), "min_separation_m": min_sep,
-                "collisions": collisions, "near_misses": near_misses,
-                "centroid_error_m": centroid_error, "rms_to_target_m": rms}, t)  # fmt: skip
+            self._one("/swarm/metrics", flat.SwarmMetrics(
+                int(np.count_nonzero(landed)), min_sep, collisions, near_misses,
+                centroid_error, rms), t)  # fmt: skip
         if "scene" in self.groups:
             track = self.trail[n, : self.trail_count]
             extra.append(
@@ -550,8 +521,7 @@ class LogWriter:
                     (f"{name}/cone", line_entity_bytes(f"{name}/cone", t, pts, CONE_COLOR))
                 )
         rows = np.column_stack([a.z_min, a.centroids, a.goals, a.emergency.astype(float), areas])
-        rec.write_json_rows(self.topics["avoidance"], "cosim.Avoidance", AVOIDANCE_SCHEMA,
-                            AVOIDANCE_FIELDS, rows, t)  # fmt: skip
+        self._rows(self.topics["avoidance"], flat.Avoidance, rows, t)
         return entities
 
     def _write_guidance(self, rec: Recorder, t: int, g: GuidanceRecord, z: float
@@ -590,23 +560,19 @@ class LogWriter:
         sig_pre = np.sqrt(np.diagonal(b.self_pre_cov, axis1=1, axis2=2))
         nis = np.column_stack([b.gps_nis, b.compass_nis])
         nis = np.where(np.isfinite(nis), nis, -1.0)
-        rec.write_json_rows(topics["estimate"], "cosim.Estimate", ESTIMATE_SCHEMA,
-                            ESTIMATE_FIELDS, np.hstack([b.self_pre, b.heading[:, None], sig_pre,
-                                                        nis]), t)  # fmt: skip
+        self._rows(topics["estimate"], flat.Estimate,
+                   np.hstack([b.self_pre, b.heading[:, None], sig_pre, nis]), t)
         sig_post = np.sqrt(np.diagonal(b.self_post_cov, axis1=1, axis2=2))
-        rec.write_json_rows(topics["estimate_fused"], "cosim.FusedEstimate", FUSED_SCHEMA,
-                            FUSED_FIELDS, np.hstack([post, sig_post]), t)  # fmt: skip
+        self._rows(topics["estimate_fused"], flat.FusedEstimate, np.hstack([post, sig_post]), t)
         err = post - truth[:, POS]
         err_pre = np.linalg.norm(b.self_pre - truth[:, POS], axis=1)
         errors = np.column_stack([np.hypot(err[:, 0], err[:, 1]), np.abs(err[:, 2]),
                                   np.linalg.norm(err, axis=1), err_pre])  # fmt: skip
-        rec.write_json_rows(topics["estimate_error"], "cosim.EstimateError", ERROR_SCHEMA,
-                            ERROR_FIELDS, errors, t)  # fmt: skip
+        self._rows(topics["estimate_error"], flat.EstimateError, errors, t)
         c = b.centroid
         c_err = np.hypot(c[:, 0] - self.target[0], c[:, 1] - self.target[1])
-        rec.write_json_rows(topics["centroid_estimate"], "cosim.CentroidEstimate",
-                            CENTROID_EST_SCHEMA, CENTROID_EST_FIELDS,
-                            np.column_stack([c, c_err]), t)  # fmt: skip
+        self._rows(topics["centroid_estimate"], flat.CentroidEstimate,
+                   np.column_stack([c, c_err]), t)
         sig = np.sqrt(np.clip(b.cov_diag, 0.0, None))
         for i, topic in enumerate(topics["beliefs"]):
             js = np.flatnonzero(b.known[i])
@@ -614,6 +580,17 @@ class LogWriter:
             rec.write_json(topic, "cosim.Beliefs", BELIEFS_SCHEMA, {
                 "agents": js.tolist(), "means": b.mean[i, js].tolist(),
                 "sigmas": sig[i, js].tolist()}, t)  # fmt: skip
+
+    def _rows(self, topics: Sequence[str], signal: type, rows: np.ndarray, t: int) -> None:
+        """One message of ``signal`` (a dataclass of cosim.log.topics) per row of ``rows``, the
+        columns in the signal's field order, to each topic."""
+        schema = _schema(signal)
+        self.recorder.write_json_rows(topics, schema["title"], schema, flat.names(signal), rows, t)
+
+    def _one(self, topic: str, value: Any, t: int) -> None:
+        """One message: ``value``, an instance of a signal of cosim.log.topics."""
+        schema = _schema(type(value))
+        self.recorder.write_json(topic, schema["title"], schema, dataclasses.asdict(value), t)
 
     def _append_trail(self, pos: np.ndarray, centroid: np.ndarray) -> None:
         """Add this step's positions (N, 3) and centroid (3,) to the trails (the last
