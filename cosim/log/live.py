@@ -13,7 +13,7 @@ from __future__ import annotations
 
 import time
 from dataclasses import dataclass
-from typing import TYPE_CHECKING, Any
+from typing import TYPE_CHECKING
 
 if TYPE_CHECKING:  # pragma: no cover
     from ..signals import RunInfo, RunResult, StepView
@@ -59,12 +59,3 @@ class Pacer:
 
     def finish(self, result: RunResult) -> None:
         pass
-
-
-def port_of(observers: list[Any]) -> int | None:
-    """The port the live view serves on (once started), from the run's observers."""
-    for obs in observers:
-        writer = getattr(obs, "log_writer", None)
-        if getattr(obs, "live", None) and writer is not None:
-            return writer.live_port
-    return None

@@ -17,16 +17,14 @@ from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
-from ..plant.contract import OUTPUTS
+from ..plant.contract import LANDED, OUTPUTS, PHASE
 
 if TYPE_CHECKING:  # pragma: no cover
     from ..signals import RunInfo, RunResult, StepView
 
 __all__ = ["ProgressObserver", "fraction_done"]
 
-#: the truth columns read here, by contract name
-Z, PHASE = OUTPUTS.index("z"), OUTPUTS.index("phase")
-LANDED = 3  # the contract's phase value of an agent on the ground
+Z = OUTPUTS.index("z")  # the truth column of the altitude
 
 
 def fraction_done(z0_mean: float, z_mean: float, t_ns: int, end_ns: int) -> float:

@@ -22,7 +22,6 @@ from mcap.records import (
     Attachment,
     Channel,
     Chunk,
-    DataEnd,
     Footer,
     Message,
     Metadata,
@@ -153,8 +152,6 @@ def _record(record: object, out: Scan) -> None:
         out.metadata.append(record)
     elif isinstance(record, Attachment):
         out.attachments.append(record)
-    elif isinstance(record, DataEnd):
-        pass
 
 
 def default_output(path: Path) -> Path:
