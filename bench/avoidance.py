@@ -4,7 +4,7 @@
 
 The swarm flies at the same density at every N (a jittered grid with 35 m spacing, so that each
 agent has a handful of neighbours within the 50 m ranges), with exact beliefs
-(``controllers.avoidance.exact_beliefs``) and one goal for everybody, a target 300 m from the
+(``controllers.signals.Beliefs.exact``) and one goal for everybody, a target 300 m from the
 swarm's centre; a simple kinematic plant moves it for --steps steps of 1 s (linear: p += u dt;
 unicycle: θ += ω dt, p += v dt h(θ)). Only ``Avoidance.step`` is timed (the beliefs are built
 outside the timer); each configuration runs --repeat times and the best is kept.
@@ -25,8 +25,9 @@ import time
 
 import numpy as np
 
-from controllers.avoidance import Avoidance, AvoidanceConfig, exact_beliefs
+from controllers.avoidance import Avoidance, AvoidanceConfig
 from controllers.lowlevel import linear_velocity, unicycle_command, weighted_centroid
+from controllers.signals import AvoidanceInputs, Beliefs
 from controllers.voronoi import CellConfig, cells
 
 SPACING_M = 35.0
@@ -52,13 +53,13 @@ def run(n: int, kind: str, steps: int) -> dict[str, float]:
     block = Avoidance(cfg)
     t = dict(step=0.0, cells=0.0, centroid=0.0, control=0.0, agents=0)
     for _ in range(steps):
-        beliefs = exact_beliefs(pos)
+        beliefs = Beliefs.exact(pos)
         t0 = time.perf_counter()
-        out = block.step(goals, heading, phase, *beliefs)
+        out = block.step(0.0, AvoidanceInputs(goals, heading, phase, beliefs))
         t["step"] += time.perf_counter() - t0
         # the parts, on the same inputs
         t0 = time.perf_counter()
-        cells(*beliefs, cfg.cell)
+        cells(beliefs.mean, beliefs.cov, beliefs.known, cfg.cell)
         t["cells"] += time.perf_counter() - t0
         todo = [i for i in range(n) if out.cells[i].polygon is not None]
         t0 = time.perf_counter()

@@ -21,6 +21,7 @@ from scipy.spatial import cKDTree
 from controllers.localization import Localization, LocalizationConfig
 from controllers.model import OnboardModel
 from controllers.selfloc import SelfLocConfig
+from controllers.signals import LocalizationInputs
 
 SINK_OPEN_MPS = OnboardModel().sink_open_mps
 
@@ -53,7 +54,9 @@ def time_localization(n: int, steps: int, kind: str = "unicycle") -> float:
         offsets = pos[pairs[:, 1]] - pos[pairs[:, 0]] + rng.normal(0, 1 / 3, (len(pairs), 3))
         links = cKDTree(pos).query_pairs(50.0, output_type="ndarray")
         t0 = time.perf_counter()
-        loc.step(commands, phase, phase, gps, np.ones(n, bool), compass, pairs, offsets, links)
+        inputs = LocalizationInputs(commands, phase, phase, gps, np.ones(n, bool), compass, pairs,
+                                    offsets, links)  # fmt: skip
+        loc.step(0.0, inputs)
         total += time.perf_counter() - t0
     return total
 

@@ -67,6 +67,7 @@ from .lowlevel import (
     weighted_centroid,
 )
 from .model import ModelNames, OnboardModel, of_kind
+from .signals import AvoidanceInputs, Beliefs
 from .voronoi import Cell, CellConfig, agent_cell, cells
 
 __all__ = ["AvoidanceConfig", "AvoidanceOutput", "Avoidance", "exact_beliefs"]
@@ -125,12 +126,10 @@ class AvoidanceOutput:
 
 def exact_beliefs(truth_pos: np.ndarray, sigma_m: float = 1e-3
                   ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:  # fmt: skip
-    """Beliefs equal to the true positions, every agent known, tiny covariance: for running
-    the avoidance without the localization ([localization] enabled = false) and for tests."""
-    n = len(truth_pos)
-    mean = np.broadcast_to(truth_pos, (n, n, 3)).copy()
-    cov = np.broadcast_to(sigma_m**2 * np.eye(3), (n, n, 3, 3)).copy()
-    return mean, cov, np.ones((n, n), bool)
+    """(mean, cov, known) of :meth:`controllers.signals.Beliefs.exact`: beliefs equal to the
+    true positions, every agent known, tiny covariance."""
+    b = Beliefs.exact(truth_pos, sigma_m)
+    return b.mean, b.cov, b.known
 
 
 def _escape_direction(kind: str, heading: float, to_goal: np.ndarray) -> np.ndarray:
@@ -148,14 +147,13 @@ class Avoidance:
 
     cfg: AvoidanceConfig
 
-    def step(self, goals: np.ndarray, heading: np.ndarray, phase: np.ndarray, mean: np.ndarray,
-             cov: np.ndarray, known: np.ndarray) -> AvoidanceOutput:  # fmt: skip
-        """Commands for the next step.
-
-        goals : (N, 2) guidance goals, m; heading : (N,) rad (the agent's estimate);
-        phase : (N,) the agents' phases; mean (N, N, 3), cov (N, N, 3, 3), known (N, N): beliefs
-        (agent i's own position is mean[i, i]).
-        """
+    def step(self, t_s: float, inputs: AvoidanceInputs) -> AvoidanceOutput:
+        """Commands for the next step, at time ``t_s`` (the inputs: :class:`controllers.
+        signals.AvoidanceInputs`; the beliefs must carry their covariances)."""
+        goals, heading, phase = inputs.goals, inputs.heading, np.asarray(inputs.phase)
+        mean, cov, known = inputs.beliefs.mean, inputs.beliefs.cov, inputs.beliefs.known
+        if cov is None:
+            raise ValueError("the avoidance needs the beliefs' covariances")
         cfg = self.cfg
         n = len(goals)
         own = np.einsum("iik->ik", mean)

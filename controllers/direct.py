@@ -20,8 +20,16 @@ from dataclasses import dataclass
 import numpy as np
 
 from .model import OnboardModel, of_kind
+from .signals import DirectInputs
 
-__all__ = ["DirectGuidance"]
+__all__ = ["DirectGuidance", "DirectOutput"]
+
+
+@dataclass(frozen=True)
+class DirectOutput:
+    """The step's commands (N, 3)."""
+
+    commands: np.ndarray
 
 
 @dataclass(frozen=True)
@@ -43,13 +51,10 @@ class DirectGuidance:
         if min(self.k_p, self.k_v) <= 0:
             raise ValueError("k_p and k_v must be > 0")
 
-    def step(self, pos: np.ndarray, heading: np.ndarray, goals: np.ndarray | None = None
-             ) -> np.ndarray:  # fmt: skip
-        """Commands (N, 3): (vx_cmd, vy_cmd, brake_cmd) or (v_cmd, omega_cmd, brake_cmd).
-
-        pos : (N, 3) m, heading : (N,) rad; goals : (N, 2) m, default the target (the guidance's
-        goals when a guidance mode runs without the avoidance).
-        """
+    def step(self, t_s: float, inputs: DirectInputs) -> DirectOutput:
+        """Commands for the next step: (vx_cmd, vy_cmd, brake_cmd) or (v_cmd, omega_cmd,
+        brake_cmd), toward ``inputs.goals`` (default the target)."""
+        pos, heading, goals = inputs.pos, inputs.heading, inputs.goals
         m = self.model
         pos = np.asarray(pos, float)
         assert pos.ndim == 2 and pos.shape[1] == 3, pos.shape
@@ -69,4 +74,4 @@ class DirectGuidance:
             out[:, 1] = m.omega_max_radps / np.pi * np.arctan2(across, along)
         out[:, 2] = np.where(pos[:, 2] < self.brake_altitude_m,
                              m.brake_max_mps, 0.0)  # fmt: skip
-        return out
+        return DirectOutput(out)

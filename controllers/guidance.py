@@ -73,6 +73,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from .model import OnboardModel
+from .signals import GuidanceInputs
 from .voronoi import believed_landed
 
 __all__ = [
@@ -388,29 +389,21 @@ class Guidance:
         assert self._landed_xy is not None
         self._landed_xy[down] = mean[down][:, :2]
 
-    def step(self, t_s: float, phase: np.ndarray, mean: np.ndarray, known: np.ndarray,
-             sink_mps: np.ndarray | None = None, cov: np.ndarray | None = None
-             ) -> GuidanceOutput:  # fmt: skip
-        """Goals for the next step.
-
-        t_s : time, s; phase : (N,) the agents' own phases (2 = canopy open); mean (N, N, 3),
-        known (N, N): beliefs (own position mean[i, i]); sink_mps : (N,) each agent's current
-        sink rate (default the open-canopy rate), for the to-ground horizon; cov (N, N, 3, 3):
-        the beliefs' covariances (an agent is believed landed when its altitude is below
-        ``landed_altitude_m`` + 3 σ_z).
+    def step(self, t_s: float, inputs: GuidanceInputs) -> GuidanceOutput:
+        """Goals for the next step, at time ``t_s`` (the inputs: :class:`controllers.signals.
+        GuidanceInputs`).
 
         An agent believed landed stays in the centroid of the agents that saw it land, at the
         place they last saw it, also once it is out of their sensing range (its belief would
         otherwise be dropped and the centroid would forget it).
         """
         cfg = self.cfg
+        phase, sink_mps = np.asarray(inputs.phase), inputs.sink_mps
+        beliefs = inputs.beliefs
+        mean, known, cov = beliefs.mean, beliefs.known, beliefs.cov
         n = len(phase)
-        mean, known = np.asarray(mean, float), np.asarray(known, bool)
-        if mean.shape != (n, n, 3) or known.shape != (n, n):
-            raise ValueError(f"beliefs of {n} agents: mean (N, N, 3) and known (N, N), not "
-                             f"{mean.shape} and {known.shape}")  # fmt: skip
-        if cov is not None and np.shape(cov) != (n, n, 3, 3):
-            raise ValueError(f"cov must have shape {(n, n, 3, 3)}, not {np.shape(cov)}")
+        if beliefs.n != n:
+            raise ValueError(f"beliefs of {beliefs.n} agents for {n} phases")
         own = np.einsum("iik->ik", mean)
         self._remember_landed(mean, known, cov)
         assert self._landed is not None and self._landed_xy is not None

@@ -43,6 +43,7 @@ import numpy as np
 
 from .consensus import centroid_estimate, wls_consensus
 from .selfloc import SelfLocalization, SelfLocConfig
+from .signals import Beliefs, LocalizationInputs
 
 __all__ = ["LocalizationConfig", "Localization", "LocalizationOutput"]
 
@@ -91,6 +92,11 @@ class LocalizationOutput:
     def self_post(self) -> np.ndarray:
         """(N, 3) each agent's own position after consensus."""
         return np.einsum("iik->ik", self.mean)
+
+    @property
+    def beliefs(self) -> Beliefs:
+        """The post-consensus beliefs, as the guidance and the avoidance take them."""
+        return Beliefs(self.mean, self.known, self.cov)
 
     @property
     def self_post_cov(self) -> np.ndarray:
@@ -177,23 +183,16 @@ class Localization:
 
     # ---------------------------------------------------------------- one step
 
-    def step(self, commands: np.ndarray, phase_before: np.ndarray, phase_after: np.ndarray,
-             gps: np.ndarray, gps_valid: np.ndarray, compass: np.ndarray,
-             rel_pairs: np.ndarray, rel_offset: np.ndarray, links: np.ndarray
-             ) -> LocalizationOutput:  # fmt: skip
-        """Advance every agent by one step.
-
-        commands : (N, 3) the commands applied over the step that just ended
-        phase_before, phase_after : (N,) the agents' phases at its start and end
-        gps (N, 3), gps_valid (N,), compass (N,) : this step's fixes
-        rel_pairs (M, 2), rel_offset (M, 3) : agent i measured p_j - p_i
-        links : (E, 2) this step's communication graph
-        """
+    def step(self, t_s: float, inputs: LocalizationInputs) -> LocalizationOutput:
+        """Advance every agent by one step, to time ``t_s`` (the inputs: :class:`controllers.
+        signals.LocalizationInputs`)."""
+        commands, gps, compass = inputs.commands, inputs.gps, inputs.compass
+        rel_pairs, rel_offset = inputs.rel_pairs, inputs.rel_offset
         n, cfg = self.n, self.cfg
         idx = np.arange(n)
         f = self.filters
-        f.predict(commands, phase_before, phase_after)
-        f.update(gps, gps_valid, compass)
+        f.predict(commands, inputs.phase_before, inputs.phase_after)
+        f.update(gps, inputs.gps_valid, compass)
         own = f.position.copy()
         own_cov = f.position_cov.copy()
         vz_own = (own[:, 2] - self._prev_self[:, 2]) / cfg.selfloc.dt
@@ -230,7 +229,7 @@ class Localization:
         info = np.zeros((n, n, 3, 3))
         info[known] = np.linalg.inv(cov[known])
         info_vec = np.einsum("ijkl,ijl->ijk", info, mean)
-        mean_post, cov_post, known_post, _ = wls_consensus(info, info_vec, known, links,
+        mean_post, cov_post, known_post, _ = wls_consensus(info, info_vec, known, inputs.links,
                                                            cfg.consensus_iterations)  # fmt: skip
         # 5. fusion rule
         if cfg.fusion == "covariance-intersection":

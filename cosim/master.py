@@ -21,6 +21,8 @@ from typing import Any
 
 import numpy as np
 
+from controllers.signals import LocalizationInputs
+
 from .onboard import ModelReport, build_blocks, model_for
 from .plant.adapter import NS, Plant, place_release
 from .plant.contract import HEADING, LANDED, PHASE, POS
@@ -139,9 +141,9 @@ class Master:
                 frame, links = self._environment(self.k, self.t_ns)
                 if localization is not None:  # 3. localization
                     phase_after = self.truth[:, PHASE].astype(int)
-                    beliefs = localization.step(commands, phase_before, phase_after, frame.gps,
-                                                frame.gps_valid, frame.compass, frame.rel_pairs,
-                                                frame.rel_offset, links)  # fmt: skip
+                    beliefs = localization.step(self.t_ns / NS, LocalizationInputs(
+                        commands, phase_before, phase_after, frame.gps, frame.gps_valid,
+                        frame.compass, frame.rel_pairs, frame.rel_offset, links))  # fmt: skip
                     self.errors.add(beliefs, self.truth)
                 # 4-6. avoidance, guidance, low level
                 commands, avoid, guided = blocks.commands(self.t_ns / NS, self.truth, beliefs,

@@ -30,7 +30,7 @@ import dataclasses
 import math
 from collections.abc import Mapping
 from dataclasses import dataclass, field
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
@@ -39,6 +39,13 @@ from controllers.model import OnboardModel, SinkParams
 from .plant.contract import HEADING, PHASE, POS
 from .scenario import Scenario
 from .world.randomness import generator
+
+if TYPE_CHECKING:
+    from controllers.avoidance import Avoidance, AvoidanceOutput
+    from controllers.direct import DirectGuidance, DirectOutput
+    from controllers.guidance import Guidance, GuidanceOutput
+    from controllers.localization import Localization, LocalizationOutput
+    from controllers.signals import DirectInputs
 
 __all__ = ["ModelReport", "Onboard", "onboard_model", "model_for", "build_blocks", "config_of"]
 
@@ -204,13 +211,14 @@ class Onboard:
     """The onboard blocks of a run (None where switched off)."""
 
     model: OnboardModel
-    direct: Any  # controllers.direct.DirectGuidance, or the no-command block of mode "none"
-    localization: Any = None
-    guidance: Any = None
-    avoidance: Any = None
+    direct: DirectGuidance | NoCommands  # NoCommands: guidance mode "none"
+    localization: Localization | None = None
+    guidance: Guidance | None = None
+    avoidance: Avoidance | None = None
 
-    def commands(self, t_s: float, truth: np.ndarray, beliefs: Any, previous: np.ndarray | None
-                 ) -> tuple[np.ndarray, Any, Any]:  # fmt: skip
+    def commands(self, t_s: float, truth: np.ndarray, beliefs: LocalizationOutput | None,
+                 previous: np.ndarray | None
+                 ) -> tuple[np.ndarray, AvoidanceOutput | None, GuidanceOutput | None]:  # fmt: skip
         """Steps 4-6 (avoidance, guidance, low level): the commands (N, 3) for the next step,
         the avoidance outputs and the guidance outputs (None where off).
 
@@ -218,6 +226,8 @@ class Onboard:
         output (None before the first step: each agent knows only itself); previous : (N, 3)
         the commands being applied (their brake gives the current sink rate).
         """
+        from controllers.signals import AvoidanceInputs, Beliefs, DirectInputs, GuidanceInputs
+
         localization, guidance, avoidance = self.localization, self.guidance, self.avoidance
         if localization is None:
             pos, heading = truth[:, POS], truth[:, HEADING]
@@ -226,32 +236,30 @@ class Onboard:
         else:
             pos, heading = beliefs.self_post, beliefs.heading
         if guidance is None or (guidance.cfg.mode == "direct" and avoidance is None):
-            return self.direct.step(pos, heading), None, None
-        from controllers.avoidance import exact_beliefs
-
+            return self.direct.step(t_s, DirectInputs(pos, heading)).commands, None, None
         if localization is None:
-            mean, cov, known = exact_beliefs(truth[:, POS])
+            believed = Beliefs.exact(truth[:, POS])
         elif beliefs is None:
-            n = len(truth)
-            mean, cov, known = np.zeros((n, n, 3)), np.zeros((n, n, 3, 3)), np.eye(n, dtype=bool)
-            mean[np.arange(n), np.arange(n)] = pos
-            cov[np.arange(n), np.arange(n)] = localization.filters.position_cov
+            believed = Beliefs.own_only(pos, localization.filters.position_cov)
         else:
-            mean, cov, known = beliefs.mean, beliefs.cov, beliefs.known
+            believed = beliefs.beliefs
         phase = truth[:, PHASE].astype(int)
         sink = self.model.sink_open_mps - (0.0 if previous is None else previous[:, 2])
-        guided = guidance.step(t_s, phase, mean, known, sink, cov)
+        guided = guidance.step(t_s, GuidanceInputs(phase, believed, sink))
         if avoidance is None:
-            return self.direct.step(pos, heading, guided.goals), None, guided
-        out = avoidance.step(guided.goals, heading, phase, mean, cov, known)
+            direct = self.direct.step(t_s, DirectInputs(pos, heading, guided.goals))
+            return direct.commands, None, guided
+        out = avoidance.step(t_s, AvoidanceInputs(guided.goals, heading, phase, believed))
         return out.commands, out, guided
 
 
 class NoCommands:
     """Guidance mode "none": zero commands (no steering, no braking)."""
 
-    def step(self, pos: np.ndarray, heading: np.ndarray, goals: Any = None) -> np.ndarray:
-        return np.zeros((len(pos), 3))
+    def step(self, t_s: float, inputs: DirectInputs) -> DirectOutput:
+        from controllers.direct import DirectOutput
+
+        return DirectOutput(np.zeros((len(inputs.pos), 3)))
 
 
 def build_blocks(scenario: Scenario, model: OnboardModel, truth: np.ndarray,

@@ -6,13 +6,21 @@ from __future__ import annotations
 
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any, NamedTuple, Protocol
+from typing import TYPE_CHECKING, Any, NamedTuple, Protocol
 
 import numpy as np
 
 from .scenario import Scenario
 from .world.environment import SensorFrame
 from .world.safety import Encounter
+
+if TYPE_CHECKING:
+    from controllers.avoidance import AvoidanceOutput
+    from controllers.guidance import GuidanceOutput
+    from controllers.localization import LocalizationOutput
+    from controllers.model import OnboardModel
+
+    from .onboard import ModelReport
 
 __all__ = ["StepView", "SafetyFigures", "RunInfo", "Observer", "RunResult"]
 
@@ -31,10 +39,10 @@ class StepView:
     links: np.ndarray  # (E, 2)
     encounters: list[Encounter]
     events: list[tuple[str, str, int | None]]  # (level, text, agent)
-    beliefs: Any = None  # controllers.localization.LocalizationOutput, when localization runs
-    avoidance: Any = None  # controllers.avoidance.AvoidanceOutput, when avoidance runs
-    guidance: Any = None  # controllers.guidance.GuidanceOutput, when a guidance mode runs
-    safety: SafetyFigures = None  # type: ignore[assignment]  # the safety monitor's, so far
+    beliefs: LocalizationOutput | None = None  # when localization runs
+    avoidance: AvoidanceOutput | None = None  # when avoidance runs
+    guidance: GuidanceOutput | None = None  # when a guidance mode runs
+    safety: SafetyFigures | None = None  # the safety monitor's figures so far
 
 
 class SafetyFigures(NamedTuple):
@@ -55,8 +63,8 @@ class RunInfo:
     end_ns: int
     step_ns: int
     kind: str  # "linear" | "unicycle"
-    model: Any  # controllers.model.OnboardModel
-    model_report: Any  # cosim.onboard.ModelReport
+    model: OnboardModel
+    model_report: ModelReport
     fmu: dict[str, str]  # name, guid, generation tool and FMI version of the plant FMU
 
 

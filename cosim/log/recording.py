@@ -4,7 +4,8 @@ Topics (JSON unless noted; log time = simulation time):
   /chute_XX/truth      x y z vx vy vz heading phase (the plant outputs)
   /chute_XX/command    the commands computed at this step (names of the plant kind) and wind
   /chute_XX/gps        GPS fix (only when one arrived), /chute_XX/compass heading measurement
-  /chute_XX/relative   the agents measured this step and the measured offsets
+  /chute_XX/relative   the relative measurements of this step (agent, offset)
+  /chute_XX/beliefs    the beliefs about the others after consensus (agent, position, σ)
   /chute_XX/location   foxglove.LocationFix (map), from swarm.origin_lla
   /chute_XX/avoidance  cell, weighted centroid, goal, emergency ("avoidance" group)
   /chute_XX/guidance   the guidance's centroid estimate, desired centroid, goal, LQR input and
@@ -39,7 +40,6 @@ Both write the same bytes for the same scenario and seed (``tests/cosim/test_wri
 from __future__ import annotations
 
 import dataclasses
-import functools
 import json
 import math
 import multiprocessing
@@ -63,7 +63,7 @@ from foxglove_schemas_protobuf.SceneUpdate_pb2 import SceneUpdate
 from .. import __version__
 from ..plant.contract import HEADING, KIND_INPUTS, LANDED, PHASE, POS
 from ..world.landing import landing_errors
-from . import topics as flat
+from . import topics as sig
 from .recorder import Recorder, write_layout
 from .scene import (
     CENTROID_COLOR,
@@ -100,61 +100,9 @@ __all__ = [
 ]
 
 
-def _object_schema(title: str, fields: dict[str, str]) -> dict[str, Any]:
-    return {
-        "title": title,
-        "type": "object",
-        "properties": {k: {"type": t} for k, t in fields.items()},
-    }
-
-
-RELATIVE_SCHEMA = {
-    "title": "cosim.Relative",
-    "type": "object",
-    "properties": {
-        "agents": {"type": "array", "items": {"type": "integer"}},
-        "offsets": {"type": "array", "items": {"type": "array", "items": {"type": "number"}}},
-    },
-}
-GRAPH_SCHEMA = {
-    "title": "cosim.Graph",
-    "type": "object",
-    "properties": {
-        "links": {"type": "array", "items": {"type": "array", "items": {"type": "integer"}}},
-        "count": {"type": "integer"},
-    },
-}
-BELIEFS_SCHEMA = {
-    "title": "cosim.Beliefs",
-    "type": "object",
-    "properties": {
-        "agents": {"type": "array", "items": {"type": "integer"}},
-        "means": {"type": "array", "items": {"type": "array", "items": {"type": "number"}}},
-        "sigmas": {"type": "array", "items": {"type": "array", "items": {"type": "number"}}},
-    },
-}
-@functools.cache
-def _schema(signal: type) -> dict[str, Any]:
-    return flat.schema(signal)
-
-
 ELLIPSE_COLOR = (1.0, 0.85, 0.1, 0.9)
 CELL_COLOR = (0.2, 0.9, 0.4, 0.9)
 CONE_COLOR = (0.9, 0.3, 0.9, 0.8)
-_XY_SCHEMA = {"type": "object", "properties": {"x": {"type": "number"}, "y": {"type": "number"}}}
-_GUIDANCE_XY = ("centroid", "desired_centroid", "ik_target", "input")
-GUIDANCE_SCHEMA = {
-    "title": "cosim.Guidance",
-    "type": "object",
-    "properties": {
-        "mode": {"type": "string"}, "guided": {"type": "boolean"},
-        **{k: _XY_SCHEMA for k in _GUIDANCE_XY},
-        "gain": {"type": "number"}, "horizon_steps": {"type": "integer"},
-        "postural_weight": {"type": "number"}, "ik_iterations": {"type": "integer"},
-        "ik_error_m": {"type": "number"}, "airborne_share": {"type": "number"},
-    },
-}  # fmt: skip
-
 
 def _package_versions() -> dict[str, str]:
     out = {"parachute-cosim": __version__}
@@ -362,15 +310,10 @@ class LogWriter:
         self.groups = setup.groups
         self.decimation = setup.decimation
         self.command_names = list(KIND_INPUTS[setup.kind])
-        self.command_schema = _object_schema(
-            f"cosim.Command.{setup.kind}",
-            {**{k: "number" for k in self.command_names}, "wind_x": "number", "wind_y": "number",
-             "wind_z": "number"},
-        )  # fmt: skip
+        self.command_signal = sig.command_signal(tuple(self.command_names), setup.kind)
         self.origin = setup.origin
         self.target = setup.target
         self.target_xy = np.array(setup.target)
-        self.command_fields = (*self.command_names, "wind_x", "wind_y", "wind_z")
         # the last trail_len positions of each agent (rows 0..N-1) and of the true centroid (N)
         self.trail = np.empty((n + 1, setup.trail_len, 3))
         self.trail_count = 0
@@ -418,24 +361,21 @@ class LogWriter:
         self._append_trail(pos, centroid)
         topics = self.topics
         if "truth" in self.groups:
-            self._rows(topics["truth"], flat.Truth, truth, t)
+            self._rows(topics["truth"], sig.Truth, truth, t)
         if "commands" in self.groups:
-            rec.write_json_rows(topics["command"], self.command_schema["title"],
-                                self.command_schema, self.command_fields,
-                                np.hstack([record.commands, record.wind]), t)  # fmt: skip
+            self._rows(topics["command"], self.command_signal,
+                       np.hstack([record.commands, record.wind]), t)
         if "sensors" in self.groups:
             valid = np.flatnonzero(record.gps_valid).tolist()
-            self._rows([topics["gps"][i] for i in valid], flat.GpsFix, record.gps[valid], t)
-            self._rows(topics["compass"], flat.Compass, record.compass[:, None], t)
-            agents: list[list[int]] = [[] for _ in range(self.n)]
-            offsets: list[list[list[float]]] = [[] for _ in range(self.n)]
-            for (i, j), offset in zip(record.rel_pairs.tolist(), record.rel_offset.tolist(),
-                                      strict=True):  # fmt: skip
-                agents[i].append(j)
-                offsets[i].append(offset)
+            self._rows([topics["gps"][i] for i in valid], sig.GpsFix, record.gps[valid], t)
+            self._rows(topics["compass"], sig.Compass, record.compass[:, None], t)
+            measured: list[list[dict[str, Any]]] = [[] for _ in range(self.n)]
+            pairs = record.rel_pairs
+            rows = np.column_stack([pairs[:, 1], record.rel_offset]) if len(pairs) else ()
+            for i, m in zip(pairs[:, 0].tolist(), sig.records(sig.Offset, rows), strict=True):
+                measured[i].append(m)
             for i, topic in enumerate(topics["relative"]):
-                rec.write_json(topic, "cosim.Relative", RELATIVE_SCHEMA,
-                               {"agents": agents[i], "offsets": offsets[i]}, t)  # fmt: skip
+                self._nested(topic, sig.Relative, {"measurements": measured[i]}, t)
         extra: list[tuple[str, bytes]] = []  # scene entities besides canopies, trails, links
         b = record.beliefs
         if b is not None:  # recorded only with the "estimates" group
@@ -453,22 +393,16 @@ class LogWriter:
         cx, cy, cz = centroid.tolist()
         if record.guidance is not None:
             extra += self._write_guidance(rec, t, record.guidance, cz)
-        self._one("/swarm/centroid", flat.Centroid(
+        self._one("/swarm/centroid", sig.Centroid(
             cx, cy, cz, math.hypot(cx - self.target[0], cy - self.target[1])), t)  # fmt: skip
         if "graph" in self.groups:
-            links = record.links.tolist()
-            rec.write_json(
-                "/swarm/graph",
-                "cosim.Graph",
-                GRAPH_SCHEMA,
-                {"links": links, "count": len(links)},
-                t,
-            )
+            links = sig.records(sig.Link, record.links)
+            self._nested("/swarm/graph", sig.Graph, {"links": links, "count": len(links)}, t)
         if "metrics" in self.groups:
             min_sep, collisions, near_misses = record.safety
             landed = truth[:, PHASE] == LANDED
             centroid_error, rms = landing_errors(pos[:, :2], landed, self.target_xy)
-            self._one("/swarm/metrics", flat.SwarmMetrics(
+            self._one("/swarm/metrics", sig.SwarmMetrics(
                 int(np.count_nonzero(landed)), min_sep, collisions, near_misses,
                 centroid_error, rms), t)  # fmt: skip
         if "scene" in self.groups:
@@ -521,7 +455,7 @@ class LogWriter:
                     (f"{name}/cone", line_entity_bytes(f"{name}/cone", t, pts, CONE_COLOR))
                 )
         rows = np.column_stack([a.z_min, a.centroids, a.goals, a.emergency.astype(float), areas])
-        self._rows(self.topics["avoidance"], flat.Avoidance, rows, t)
+        self._rows(self.topics["avoidance"], sig.Avoidance, rows, t)
         return entities
 
     def _write_guidance(self, rec: Recorder, t: int, g: GuidanceRecord, z: float
@@ -535,7 +469,7 @@ class LogWriter:
         for topic, (c, c_d, goal, u, guided, gain, steps, w, its, err, share) in zip(
             self.topics["guidance"], rows, strict=True
         ):
-            rec.write_json(topic, "cosim.Guidance", GUIDANCE_SCHEMA, {
+            self._nested(topic, sig.Guidance, {
                 "mode": g.mode, "guided": guided, "centroid": {"x": c[0], "y": c[1]},
                 "desired_centroid": {"x": c_d[0], "y": c_d[1]},
                 "ik_target": {"x": goal[0], "y": goal[1]}, "input": {"x": u[0], "y": u[1]},
@@ -560,36 +494,41 @@ class LogWriter:
         sig_pre = np.sqrt(np.diagonal(b.self_pre_cov, axis1=1, axis2=2))
         nis = np.column_stack([b.gps_nis, b.compass_nis])
         nis = np.where(np.isfinite(nis), nis, -1.0)
-        self._rows(topics["estimate"], flat.Estimate,
+        self._rows(topics["estimate"], sig.Estimate,
                    np.hstack([b.self_pre, b.heading[:, None], sig_pre, nis]), t)
         sig_post = np.sqrt(np.diagonal(b.self_post_cov, axis1=1, axis2=2))
-        self._rows(topics["estimate_fused"], flat.FusedEstimate, np.hstack([post, sig_post]), t)
+        self._rows(topics["estimate_fused"], sig.FusedEstimate, np.hstack([post, sig_post]), t)
         err = post - truth[:, POS]
         err_pre = np.linalg.norm(b.self_pre - truth[:, POS], axis=1)
         errors = np.column_stack([np.hypot(err[:, 0], err[:, 1]), np.abs(err[:, 2]),
                                   np.linalg.norm(err, axis=1), err_pre])  # fmt: skip
-        self._rows(topics["estimate_error"], flat.EstimateError, errors, t)
+        self._rows(topics["estimate_error"], sig.EstimateError, errors, t)
         c = b.centroid
         c_err = np.hypot(c[:, 0] - self.target[0], c[:, 1] - self.target[1])
-        self._rows(topics["centroid_estimate"], flat.CentroidEstimate,
+        self._rows(topics["centroid_estimate"], sig.CentroidEstimate,
                    np.column_stack([c, c_err]), t)
-        sig = np.sqrt(np.clip(b.cov_diag, 0.0, None))
+        sigma = np.sqrt(np.clip(b.cov_diag, 0.0, None))
         for i, topic in enumerate(topics["beliefs"]):
             js = np.flatnonzero(b.known[i])
             js = js[js != i]
-            rec.write_json(topic, "cosim.Beliefs", BELIEFS_SCHEMA, {
-                "agents": js.tolist(), "means": b.mean[i, js].tolist(),
-                "sigmas": sig[i, js].tolist()}, t)  # fmt: skip
+            others = sig.records(sig.Belief, np.column_stack([js, b.mean[i, js], sigma[i, js]]))
+            self._nested(topic, sig.Beliefs, {"others": others}, t)
 
     def _rows(self, topics: Sequence[str], signal: type, rows: np.ndarray, t: int) -> None:
         """One message of ``signal`` (a dataclass of cosim.log.topics) per row of ``rows``, the
         columns in the signal's field order, to each topic."""
-        schema = _schema(signal)
-        self.recorder.write_json_rows(topics, schema["title"], schema, flat.names(signal), rows, t)
+        schema = sig.schema(signal)
+        self.recorder.write_json_rows(topics, schema["title"], schema, sig.names(signal), rows, t)
+
+    def _nested(self, topic: str, signal: type, message: dict[str, Any], t: int) -> None:
+        """One message of ``signal`` (a dataclass of cosim.log.topics), given as the dict of
+        its fields (nested signals as dicts, lists of them as lists of dicts)."""
+        schema = sig.schema(signal)
+        self.recorder.write_json(topic, schema["title"], schema, message, t)
 
     def _one(self, topic: str, value: Any, t: int) -> None:
         """One message: ``value``, an instance of a signal of cosim.log.topics."""
-        schema = _schema(type(value))
+        schema = sig.schema(type(value))
         self.recorder.write_json(topic, schema["title"], schema, dataclasses.asdict(value), t)
 
     def _append_trail(self, pos: np.ndarray, centroid: np.ndarray) -> None:
@@ -788,8 +727,8 @@ def _writer_main(setup: LogSetup, data: Connection, result: Connection,
     SIGTERM are ignored: the run's process decides when the log ends (a Ctrl-C reaches the
     whole process group).
     """
-    for sig in _SIGNALS:
-        signal.signal(sig, signal.SIG_IGN)
+    for signum in _SIGNALS:
+        signal.signal(signum, signal.SIG_IGN)
     _block_signals(False)  # blocked by the parent around the fork; pending ones are ignored
     for conn in close:  # the parent's ends, inherited through fork: EOF must mean its death
         conn.close()

@@ -1,36 +1,94 @@
-"""The flat per-agent and swarm signals of the log, one dataclass each: the dataclass is the
-source of the topic's JSON schema (:func:`schema`, titled ``cosim.<ClassName>``) and of the
-order of its fields in each message (:func:`names`). A new flat signal is one dataclass here
-and one ``write_json_rows`` call in :class:`cosim.log.recording.LogWriter` (README, "Adding a
-recorded signal")."""
+"""The signals of the log, one dataclass each: the dataclass is the source of its topic's JSON
+schema (:func:`schema`, titled ``cosim.<ClassName>``) and of the order of its fields in each
+message (:func:`names`). A new signal is one dataclass here and one write in
+:class:`cosim.log.recording.LogWriter` (README, "Adding a recorded signal").
+
+A field is a number (``float``), an integer (``int``), a boolean (``bool``), a string (``str``),
+another signal dataclass (a nested object) or a ``list`` of one of these. A list of lists is
+refused: Foxglove's JSON-schema loader cannot load an array whose items are arrays (it skips the
+whole topic), so a list of vectors is a list of objects (:class:`Offset`, :class:`Belief`,
+:class:`Link`), which Foxglove's message paths can filter (``.measurements[:]{agent==3}.x``).
+"""
 
 from __future__ import annotations
 
-from dataclasses import dataclass, fields
+import functools
+import typing
+from dataclasses import dataclass, fields, is_dataclass, make_dataclass
 from typing import Any
 
-__all__ = ["schema", "names", "Truth", "GpsFix", "Compass", "Centroid", "Estimate",
-           "FusedEstimate", "EstimateError", "CentroidEstimate", "Avoidance", "SwarmMetrics"]
+import numpy as np
 
-#: JSON-schema types of the annotations a signal may use
-_JSON = {"float": "number", "int": "integer", "bool": "boolean", "str": "string"}
+__all__ = ["schema", "names", "records", "command_signal", "Truth", "GpsFix", "Compass",
+           "Centroid", "Estimate", "FusedEstimate", "EstimateError", "CentroidEstimate",
+           "Avoidance", "SwarmMetrics", "XY", "Offset", "Relative", "Belief", "Beliefs", "Link",
+           "Graph", "Guidance"]  # fmt: skip
+
+#: JSON-schema types of the scalar annotations a signal may use
+_JSON = {float: "number", int: "integer", bool: "boolean", str: "string"}
 
 
+@functools.cache
 def schema(signal: type) -> dict[str, Any]:
     """The JSON schema of a signal's messages: an object with one property per field."""
-    props = {}
-    for f in fields(signal):
-        kind = f.type if isinstance(f.type, str) else f.type.__name__
-        if kind not in _JSON:
-            raise TypeError(f"{signal.__name__}.{f.name}: a flat signal field is one of "
-                            f"{sorted(_JSON)}, not {kind}")  # fmt: skip
-        props[f.name] = {"type": _JSON[kind]}
-    return {"title": f"cosim.{signal.__name__}", "type": "object", "properties": props}
+    return {"title": getattr(signal, "TITLE", f"cosim.{signal.__name__}"), **_object(signal)}
+
+
+def _object(signal: type) -> dict[str, Any]:
+    hints = typing.get_type_hints(signal)
+    return {"type": "object",
+            "properties": {f.name: _field(signal, f.name, hints[f.name]) for f in fields(signal)}}
+
+
+def _field(signal: type, name: str, kind: Any) -> dict[str, Any]:
+    if kind in _JSON:
+        return {"type": _JSON[kind]}
+    if is_dataclass(kind):
+        return _object(kind)  # type: ignore[arg-type]
+    if typing.get_origin(kind) is list:
+        (item,) = typing.get_args(kind)
+        if item in _JSON or is_dataclass(item):
+            return {"type": "array", "items": _field(signal, name, item)}
+        raise TypeError(f"{signal.__name__}.{name}: a list's items are numbers, integers, "
+                        f"booleans, strings or signals, not {item} (Foxglove cannot load an "
+                        "array of arrays: make the items objects)")  # fmt: skip
+    raise TypeError(f"{signal.__name__}.{name}: a signal field is float, int, bool, str, a "
+                    f"signal or a list of them, not {kind}")  # fmt: skip
 
 
 def names(signal: type) -> tuple[str, ...]:
     """The field names of a signal, in message order (the columns of its rows)."""
     return tuple(f.name for f in fields(signal))
+
+
+@functools.cache
+def _integer_columns(signal: type) -> tuple[int, ...]:
+    hints = typing.get_type_hints(signal)
+    return tuple(j for j, f in enumerate(fields(signal)) if hints[f.name] in (int, bool))
+
+
+def records(signal: type, rows: Any) -> list[dict[str, Any]]:
+    """The messages of a flat ``signal``, one per row of ``rows`` (K, fields) in its field
+    order: the items of a list field (integer and boolean fields as such)."""
+    keys = names(signal)
+    ints = _integer_columns(signal)
+    bools = {j for j in ints if typing.get_type_hints(signal)[keys[j]] is bool}
+    out = []
+    for row in np.asarray(rows, float).reshape(-1, len(keys)).tolist():
+        for j in ints:
+            row[j] = bool(row[j]) if j in bools else int(row[j])
+        out.append(dict(zip(keys, row, strict=True)))
+    return out
+
+
+@functools.cache
+def command_signal(inputs: tuple[str, ...], kind: str) -> type:
+    """``/chute_XX/command``: the plant's command inputs (``inputs``, the contract's names for
+    the ``kind``) and the wind applied over the step (m/s)."""
+    cls = make_dataclass("Command", [(k, float) for k in (*inputs, "wind_x", "wind_y", "wind_z")],
+                         frozen=True, namespace={"TITLE": f"cosim.Command.{kind}"})  # fmt: skip
+    cls.__module__ = __name__
+    return cls
 
 
 @dataclass(frozen=True)
@@ -143,3 +201,82 @@ class SwarmMetrics:
     near_misses: int
     centroid_error_m: float
     rms_to_target_m: float
+
+
+@dataclass(frozen=True)
+class XY:
+    """A horizontal point or vector (m, or m/s for an input)."""
+
+    x: float
+    y: float
+
+
+@dataclass(frozen=True)
+class Offset:
+    """One relative measurement: agent i saw ``agent`` at p_j - p_i = (x, y, z) (m)."""
+
+    agent: int
+    x: float
+    y: float
+    z: float
+
+
+@dataclass(frozen=True)
+class Relative:
+    """``/chute_XX/relative``: this step's relative measurements of the agent."""
+
+    measurements: list[Offset]
+
+
+@dataclass(frozen=True)
+class Belief:
+    """What an agent believes about ``agent`` after consensus: its position and σ (m)."""
+
+    agent: int
+    x: float
+    y: float
+    z: float
+    sigma_x: float
+    sigma_y: float
+    sigma_z: float
+
+
+@dataclass(frozen=True)
+class Beliefs:
+    """``/chute_XX/beliefs``: the agent's beliefs about the others it knows."""
+
+    others: list[Belief]
+
+
+@dataclass(frozen=True)
+class Link:
+    """A communication link between agents ``a`` and ``b``."""
+
+    a: int
+    b: int
+
+
+@dataclass(frozen=True)
+class Graph:
+    """``/swarm/graph``: this step's communication graph."""
+
+    links: list[Link]
+    count: int
+
+
+@dataclass(frozen=True)
+class Guidance:
+    """``/chute_XX/guidance``: the guidance of the centroid (report §IV-E)."""
+
+    mode: str
+    guided: bool
+    centroid: XY
+    desired_centroid: XY
+    ik_target: XY
+    input: XY
+    gain: float
+    horizon_steps: int
+    postural_weight: float
+    ik_iterations: int
+    ik_error_m: float
+    airborne_share: float

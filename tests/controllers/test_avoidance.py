@@ -10,6 +10,7 @@ import pytest
 from shapely.geometry import Point
 
 from controllers.avoidance import Avoidance, AvoidanceConfig, exact_beliefs
+from controllers.signals import AvoidanceInputs, Beliefs
 from controllers.voronoi import CellConfig
 
 
@@ -24,7 +25,7 @@ def _converge(kind: str, n: int = 13, steps: int = 60, avoid: bool = True):
     min_d = np.inf
     for _ in range(steps):
         if avoid:
-            out = block.step(goals, heading, phase, *exact_beliefs(pos))
+            out = block.step(0.0, AvoidanceInputs(goals, heading, phase, Beliefs.exact(pos)))
             cmd = out.commands
         else:
             d = -pos[:, :2]
@@ -61,7 +62,9 @@ def test_converging_swarm_keeps_its_bodies_apart(kind):
 def test_emergency_moves_away_from_the_agents_close_by():
     cfg = AvoidanceConfig(kind="linear", cell=CellConfig(), brake_altitude_m=0.0)
     pos = np.array([[0.0, 0.0, 500.0], [6.0, 0.0, 502.0], [0.0, 7.0, 501.0]])
-    out = Avoidance(cfg).step(np.zeros((3, 2)), np.zeros(3), np.full(3, 2), *exact_beliefs(pos))
+    out = Avoidance(cfg).step(
+        0.0, AvoidanceInputs(np.zeros((3, 2)), np.zeros(3), np.full(3, 2), Beliefs.exact(pos))
+    )
     assert out.emergency[0]
     away = out.goals[0] - pos[0, :2]
     expected = -(pos[1, :2] + pos[2, :2])  # the sum of the vectors from them to agent 0
@@ -80,7 +83,9 @@ def _beside_a_landed_agent(centroid: str):
                           centroid=centroid)  # fmt: skip
     pos = np.array([[0.0, 0.0, 0.0], [15.0, 0.0, 20.0]])
     goals = np.array([[0.0, 0.0], [17.0, 0.0]])
-    out = Avoidance(cfg).step(goals, np.zeros(2), np.array([3, 2]), *exact_beliefs(pos))
+    out = Avoidance(cfg).step(
+        0.0, AvoidanceInputs(goals, np.zeros(2), np.array([3, 2]), Beliefs.exact(pos))
+    )
     assert out.cells[1].neighbours == [0] and not out.emergency[1]
     assert out.cells[1].polygon.covers(Point(17.0, 0.0))
     return out
@@ -106,7 +111,9 @@ def test_closest_centroid_outside_the_cell_is_its_nearest_point():
                           centroid="closest")  # fmt: skip
     pos = np.array([[0.0, 0.0, 0.0], [15.0, 0.0, 20.0]])
     goals = np.array([[0.0, 0.0], [0.0, 0.0]])  # beyond the bisector, on the landed agent
-    out = Avoidance(cfg).step(goals, np.zeros(2), np.array([3, 2]), *exact_beliefs(pos))
+    out = Avoidance(cfg).step(
+        0.0, AvoidanceInputs(goals, np.zeros(2), np.array([3, 2]), Beliefs.exact(pos))
+    )
     assert np.allclose(out.centroids[1], [12.5, 0.0], atol=0.01)  # the shifted bisector
     assert out.cells[1].polygon.buffer(1e-9).covers(Point(out.centroids[1]))
 
@@ -173,7 +180,9 @@ def test_emergency_right_above_a_landed_agent_escapes_at_once(kind: str) -> None
     pos = np.array([[1e-7, -1e-7, 20.0], [0.0, 0.0, 0.0]])
     heading = np.array([0.3, 0.0])
     goals = np.array([[0.0, 30.0], [0.0, 0.0]])
-    out = Avoidance(cfg).step(goals, heading, np.array([2, 3]), *exact_beliefs(pos))
+    out = Avoidance(cfg).step(
+        0.0, AvoidanceInputs(goals, heading, np.array([2, 3]), Beliefs.exact(pos))
+    )
     assert out.emergency[0]
     if kind == "unicycle":
         assert out.commands[0, 0] > 1.0  # forward speed, not turning on the spot

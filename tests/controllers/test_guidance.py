@@ -24,6 +24,7 @@ from controllers.guidance import (
     ik_solve,
     postural_weight,
 )
+from controllers.signals import Beliefs, GuidanceInputs
 
 I2 = np.eye(2)
 S_REPORT, R_REPORT = 50.0 * I2, 0.1 * I2  # report §IV-E.1 / original
@@ -364,6 +365,11 @@ def beliefs(positions, known=None):
     return mean, np.ones((n, n), bool) if known is None else np.asarray(known, bool)
 
 
+def step(block, t_s, phase, mean, known, sink_mps=None, cov=None):
+    """One Guidance.step on the beliefs (mean, known, cov)."""
+    return block.step(t_s, GuidanceInputs(phase, Beliefs(mean, known, cov), sink_mps))
+
+
 TARGET = np.array([10.0, -20.0])
 
 
@@ -379,7 +385,7 @@ def test_step_same_control():
     R = np.array([[0.2, 0.05], [0.05, 0.1]])
     cfg = GuidanceConfig(mode="same", target_xy=tuple(TARGET), dt=1.0, horizon="infinite",
                          state_weight=S, input_weight=R)  # fmt: skip
-    out = Guidance(cfg).step(0.0, phase, mean, known)
+    out = step(Guidance(cfg), 0.0, phase, mean, known)
     K = dare_gain(1.0, S, R)
     for i in range(n):
         own = mean[i, i, :2]
@@ -401,8 +407,8 @@ def test_step_direct():
     pos = [[100.0, 0.0, 300.0], [0.0, 200.0, 300.0], [-50.0, -50.0, 300.0]]
     mean, known = beliefs(pos)
     phase = np.array([2, 0, 2])
-    out = Guidance(GuidanceConfig(mode="direct", target_xy=tuple(TARGET))).step(
-        0.0, phase, mean, known
+    out = step(
+        Guidance(GuidanceConfig(mode="direct", target_xy=tuple(TARGET))), 0.0, phase, mean, known
     )
     np.testing.assert_array_equal(out.goals[[0, 2]], [TARGET, TARGET])
     np.testing.assert_array_equal(out.goals[1], pos[1][:2])
@@ -421,9 +427,13 @@ def test_step_ik_fully_connected(horizon):
     mean, known = beliefs(pos)
     phase = np.full(len(pos), 2)
     cfg = GuidanceConfig(mode="ik", target_xy=tuple(TARGET), horizon=horizon)
-    out = Guidance(cfg).step(0.0, phase, mean, known)
-    same = Guidance(GuidanceConfig(mode="same", target_xy=tuple(TARGET), horizon=horizon)).step(
-        0.0, phase, mean, known
+    out = step(Guidance(cfg), 0.0, phase, mean, known)
+    same = step(
+        Guidance(GuidanceConfig(mode="same", target_xy=tuple(TARGET), horizon=horizon)),
+        0.0,
+        phase,
+        mean,
+        known,
     )
     c_d = out.desired_centroid[0]
     np.testing.assert_allclose(
@@ -446,7 +456,7 @@ def test_step_ik_lone_agent_heads_for_target():
     known = np.eye(2, dtype=bool)  # nobody knows anybody else
     cfg = GuidanceConfig(mode="ik", target_xy=tuple(TARGET), dt=1.0, state_weight=50.0,
                          input_weight=0.1)  # fmt: skip
-    out = Guidance(cfg).step(0.0, np.array([2, 2]), mean, known)
+    out = step(Guidance(cfg), 0.0, np.array([2, 2]), mean, known)
     for i in range(2):
         p = pos[i, :2]
         np.testing.assert_allclose(out.centroid[i], p)
@@ -458,7 +468,7 @@ def test_step_ik_landed_agent_stays_fixed():
     pos = np.array([[150.0, 80.0, 200.0], [-60.0, 40.0, 0.0]])  # agent 1 believed landed
     mean, known = beliefs(pos)
     cfg = GuidanceConfig(mode="ik", target_xy=tuple(TARGET))
-    out = Guidance(cfg).step(0.0, np.array([2, 3]), mean, known)
+    out = step(Guidance(cfg), 0.0, np.array([2, 3]), mean, known)
     c_d = out.desired_centroid[0]
     np.testing.assert_allclose(out.centroid[0], pos[:, :2].mean(axis=0))
     assert np.linalg.norm(np.mean([out.goals[0], pos[1, :2]], axis=0) - c_d) < 1e-3
@@ -467,7 +477,7 @@ def test_step_ik_landed_agent_stays_fixed():
     pos_air = pos.copy()
     pos_air[1, 2] = 200.0
     mean_air, _ = beliefs(pos_air)
-    out_air = Guidance(cfg).step(0.0, np.array([2, 3]), mean_air, known)
+    out_air = step(Guidance(cfg), 0.0, np.array([2, 3]), mean_air, known)
     assert np.linalg.norm(np.mean([out_air.goals[0], pos[1, :2]], axis=0) - c_d) > 1.0
 
 
@@ -480,7 +490,7 @@ def test_step_to_ground_horizon(z, sink, steps):
     mean, known = beliefs(pos)
     cfg = GuidanceConfig(mode="same", target_xy=tuple(TARGET), horizon="to-ground")
     sink_mps = None if sink is None else np.array([sink])
-    out = Guidance(cfg).step(0.0, np.array([2]), mean, known, sink_mps=sink_mps)
+    out = step(Guidance(cfg), 0.0, np.array([2]), mean, known, sink_mps=sink_mps)
     assert out.horizon_steps[0] == steps
     K = finite_horizon_gains(1.0, S_REPORT, R_REPORT, steps)[steps - 1]
     assert out.gain[0] == pytest.approx(K[0, 0], rel=1e-12)
@@ -500,7 +510,7 @@ def test_step_infinite_horizon():
     pos = np.array([[200.0, -100.0, 100.0]])
     mean, known = beliefs(pos)
     cfg = GuidanceConfig(mode="same", target_xy=tuple(TARGET), horizon="infinite")
-    out = Guidance(cfg).step(0.0, np.array([2]), mean, known)
+    out = step(Guidance(cfg), 0.0, np.array([2]), mean, known)
     assert out.horizon_steps[0] == 0
     assert out.gain[0] == pytest.approx(dare_gain(1.0, S_REPORT, R_REPORT)[0, 0], rel=1e-9)
 
@@ -511,10 +521,10 @@ def test_step_time_schedule_counts_from_opening():
     mean, known = beliefs(pos)
     phase = np.full(len(pos), 2)
     g = Guidance(GuidanceConfig(mode="ik", target_xy=tuple(TARGET), postural_schedule="time"))
-    first = g.step(40.0, phase, mean, known)
+    first = step(g, 40.0, phase, mean, known)
     assert np.all(first.weight == 0.0)
     assert rms_to_centroid(first.goals) == pytest.approx(rms_to_centroid(pos[:, :2]), rel=1e-9)
-    later = g.step(60.0, phase, mean, known)
+    later = step(g, 60.0, phase, mean, known)
     np.testing.assert_allclose(later.weight, 2e-3 * (1 / (1 + math.exp(-0.05 * 20.0)) - 0.5))
 
 
@@ -607,7 +617,7 @@ def test_guidance_keeps_goals_off_landed_agents() -> None:
     mean = np.zeros((2, 2, 3))
     mean[:, 0] = [30.0, 0.0, 200.0]
     mean[:, 1] = [0.0, 0.0, 0.0]
-    out = Guidance(cfg).step(0.0, np.array([2, 3]), mean, np.ones((2, 2), bool))
+    out = step(Guidance(cfg), 0.0, np.array([2, 3]), mean, np.ones((2, 2), bool))
     assert np.linalg.norm(out.goals[0]) == pytest.approx(15.0, rel=1e-9)
     # the nearest point off the landed canopy: on the agent's side, no need to fly over it
     assert out.goals[0][0] > 0
@@ -624,7 +634,7 @@ def test_same_control_makes_up_for_the_landed_agents() -> None:
     mean = np.zeros((2, 2, 3))
     mean[:, 0] = [30.0, 0.0, 200.0]
     mean[:, 1] = [10.0, 0.0, 0.0]
-    out = Guidance(cfg).step(0.0, np.array([2, 3]), mean, np.ones((2, 2), bool))
+    out = step(Guidance(cfg), 0.0, np.array([2, 3]), mean, np.ones((2, 2), bool))
     assert out.share[0] == pytest.approx(0.5)
     K = dlqr_gain(0.5, cfg.S, cfg.R)
     np.testing.assert_allclose(out.gain[0], K[0, 0], rtol=1e-12)
@@ -642,7 +652,7 @@ def test_ik_shares_the_correction_by_time_to_ground(share: str, ratio: float) ->
                          landed_clearance_m=0.0, horizon="infinite")  # fmt: skip
     pos = np.array([[30.0, 0.0, 100.0], [30.0, 10.0, 400.0], [30.0, -10.0, 0.0]])
     mean = np.broadcast_to(pos, (3, 3, 3)).copy()
-    out = Guidance(cfg).step(0.0, np.array([2, 2, 3]), mean, np.ones((3, 3), bool))
+    out = step(Guidance(cfg), 0.0, np.array([2, 2, 3]), mean, np.ones((3, 3), bool))
     # agent 0's own IK solution for both airborne agents is not returned, only its goal; the
     # shares follow from the goals of agents 0 and 1 (same beliefs, same problem)
     d0 = np.linalg.norm(out.goals[0] - pos[0, :2])
@@ -663,13 +673,13 @@ def test_guidance_is_local_to_each_agents_row() -> None:
     phase = np.full(n, 2)
     for mode in ("ik", "same"):
         cfg = GuidanceConfig(mode=mode, target_xy=(0.0, 0.0))
-        base = Guidance(cfg).step(3.0, phase, mean, known)
+        base = step(Guidance(cfg), 3.0, phase, mean, known)
         other = mean.copy()
         other[1:] = rng.uniform(-200, 200, other[1:].shape)  # every row but agent 0's
         known2 = known.copy()
         known2[1:] = rng.random((n - 1, n)) < 0.5
         np.fill_diagonal(known2, True)
-        moved = Guidance(cfg).step(3.0, phase, other, known2)
+        moved = step(Guidance(cfg), 3.0, phase, other, known2)
         np.testing.assert_array_equal(base.goals[0], moved.goals[0])
         np.testing.assert_array_equal(base.desired_centroid[0], moved.desired_centroid[0])
 
@@ -677,8 +687,13 @@ def test_guidance_is_local_to_each_agents_row() -> None:
 def test_step_rejects_beliefs_of_the_wrong_shape() -> None:
     g = Guidance(GuidanceConfig(mode="ik", target_xy=(0.0, 0.0)))
     with pytest.raises(ValueError, match="mean"):
-        g.step(0.0, np.full(3, 2), np.zeros((3, 2, 3)), np.ones((3, 3), bool))
+        step(g, 0.0, np.full(3, 2), np.zeros((3, 2, 3)), np.ones((3, 3), bool))
     with pytest.raises(ValueError, match="cov"):
-        g.step(
-            0.0, np.full(2, 2), np.zeros((2, 2, 3)), np.ones((2, 2), bool), cov=np.zeros((2, 3, 3))
+        step(
+            g,
+            0.0,
+            np.full(2, 2),
+            np.zeros((2, 2, 3)),
+            np.ones((2, 2), bool),
+            cov=np.zeros((2, 3, 3)),
         )

@@ -8,6 +8,7 @@ import pytest
 
 from controllers.localization import Localization, LocalizationConfig
 from controllers.selfloc import SelfLocConfig
+from controllers.signals import LocalizationInputs
 
 
 def _block(n=3, kind="linear", **kw):
@@ -24,8 +25,9 @@ def _step(loc, truth, rel_pairs, links, rng, commands=None, gps_valid=None):
     valid = np.ones(n, bool) if gps_valid is None else gps_valid
     rel_pairs = np.asarray(rel_pairs, int).reshape(-1, 2)
     offsets = truth[rel_pairs[:, 1]] - truth[rel_pairs[:, 0]]
-    return loc.step(commands, phase, phase, gps, valid, np.zeros(n), rel_pairs, offsets,
-                    np.asarray(links, int).reshape(-1, 2))  # fmt: skip
+    inputs = LocalizationInputs(commands, phase, phase, gps, valid, np.zeros(n), rel_pairs,
+                                offsets, np.asarray(links, int).reshape(-1, 2))  # fmt: skip
+    return loc.step(0.0, inputs)
 
 
 def test_relative_measurement_is_projected_into_the_world_frame():

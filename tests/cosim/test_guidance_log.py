@@ -14,7 +14,7 @@ from foxglove_schemas_protobuf.SceneUpdate_pb2 import SceneUpdate
 from mcap.reader import make_reader
 
 from cosim.log import scene
-from cosim.log.recording import GUIDANCE_SCHEMA
+from cosim.log import topics
 from cosim.master import run
 from cosim.scenario import load_scenario
 
@@ -73,7 +73,7 @@ def test_guidance_topic_has_its_schema_and_the_lqr_step(logs):
         for i in range(N):
             schema = summary.schemas[channels[scene.agent_topic(i, "guidance")].schema_id]
             assert schema.name == "cosim.Guidance" and schema.encoding == "jsonschema"
-            assert json.loads(schema.data) == GUIDANCE_SCHEMA
+            assert json.loads(schema.data) == topics.schema(topics.Guidance)
     by_time = _json_by_time(paths["inline"], "guidance")
     assert len(by_time) == 41  # every step, from t = 0
     dt = s.run.step_s
@@ -81,7 +81,7 @@ def test_guidance_topic_has_its_schema_and_the_lqr_step(logs):
     for rows in by_time.values():
         for row in rows:
             assert row["mode"] == "ik"
-            assert set(row) == set(GUIDANCE_SCHEMA["properties"])
+            assert set(row) == set(topics.schema(topics.Guidance)["properties"])
             c, c_d, u = row["centroid"], row["desired_centroid"], row["input"]
             assert c_d["x"] == pytest.approx(c["x"] + dt * row["airborne_share"] * u["x"], abs=1e-9)
             assert c_d["y"] == pytest.approx(c["y"] + dt * row["airborne_share"] * u["y"], abs=1e-9)

@@ -15,6 +15,7 @@ import pytest
 from mcap.reader import make_reader
 
 import controllers.guidance
+from controllers.signals import DirectInputs
 from controllers.voronoi import agent_cell
 from cosim.cli import main
 from cosim.log import recording
@@ -66,7 +67,7 @@ def test_area_open_moves_the_sink_rate_of_every_block() -> None:
     assert b.avoidance.cfg.sink_open_mps == pytest.approx(v, rel=1e-12)  # low level, eq. 9
     assert b.avoidance.cfg.cell.vertical_reach_m == pytest.approx(v * 1.0, rel=1e-12)  # (21)
     # the direct baseline's landing brake (below brake_altitude_m) takes the sink to its minimum
-    cmd = b.direct.step(np.array([[0.0, 0.0, 300.0]]), np.zeros(1))
+    cmd = b.direct.step(0.0, DirectInputs(np.array([[0.0, 0.0, 300.0]]), np.zeros(1))).commands
     assert cmd[0, 2] == pytest.approx(0.75 * v, rel=1e-12)
 
 

@@ -1,5 +1,6 @@
-"""The flat signals of the log are dataclasses (cosim/log/topics.py): each is the source of its
-topic's JSON schema and field order, and a run's log carries exactly those schemas."""
+"""The signals of the log are dataclasses (cosim/log/topics.py): each is the source of its
+topic's JSON schema and field order, a run's log carries exactly those schemas, and Foxglove's
+JSON-schema loader accepts every one of them (tests/cosim/foxglove_jsonschema.py)."""
 
 from __future__ import annotations
 
@@ -11,6 +12,8 @@ import pytest
 from mcap.reader import make_reader
 
 from cosim.log import topics
+
+from . import foxglove_jsonschema
 from cosim.master import run
 from cosim.scenario import load_scenario
 
@@ -32,11 +35,80 @@ def test_a_dataclass_gives_its_schema_and_field_order() -> None:
     assert topics.names(Wind) == ("speed_mps", "gusting", "count")
 
     @dataclass(frozen=True)
-    class Nested:
+    class Bare:
         xy: list
 
-    with pytest.raises(TypeError, match="Nested.xy: a flat signal field"):
-        topics.schema(Nested)
+    with pytest.raises(TypeError, match="Bare.xy: a signal field is"):
+        topics.schema(Bare)
+
+
+@dataclass(frozen=True)
+class _Point:
+    x: float
+    y: float
+
+
+@dataclass(frozen=True)
+class _Track:
+    name: str
+    where: _Point
+    points: list[_Point]
+    ids: list[int]
+
+
+@dataclass(frozen=True)
+class _Grid:
+    rows: list[list[float]]
+
+
+def test_nested_signals_give_nested_schemas_and_refuse_arrays_of_arrays() -> None:
+    point = {"type": "object", "properties": {"x": {"type": "number"}, "y": {"type": "number"}}}
+    assert topics.schema(_Track) == {
+        "title": "cosim._Track", "type": "object",
+        "properties": {"name": {"type": "string"}, "where": point,
+                       "points": {"type": "array", "items": point},
+                       "ids": {"type": "array", "items": {"type": "integer"}}},
+    }  # fmt: skip
+    assert foxglove_jsonschema.problems(topics.schema(_Track)) == []
+    with pytest.raises(TypeError, match="_Grid.rows: .*array of arrays"):
+        topics.schema(_Grid)
+
+
+def test_records_follow_the_field_order_and_types() -> None:
+    rows = [[3.0, 1.5, -2.0, 0.25], [7.0, 0.0, 0.0, 1.0]]
+    got = topics.records(topics.Offset, rows)
+    assert got == [{"agent": 3, "x": 1.5, "y": -2.0, "z": 0.25},
+                   {"agent": 7, "x": 0.0, "y": 0.0, "z": 1.0}]  # fmt: skip
+    assert all(type(r["agent"]) is int for r in got)
+    assert topics.records(topics.Link, []) == []
+
+
+def test_the_checker_refuses_what_foxglove_refuses() -> None:
+    """The rules of Foxglove's parseJsonSchema, on the schemas our logs used to carry."""
+    check = foxglove_jsonschema.problems
+    old_relative = {"title": "cosim.Relative", "type": "object", "properties": {
+        "agents": {"type": "array", "items": {"type": "integer"}},
+        "offsets": {"type": "array", "items": {"type": "array", "items": {"type": "number"}}}}}
+    assert check(old_relative) == ["offsets: unsupported type 'array' for array item"]
+    assert check({"type": "object", "properties": {"a": {"type": ["number", "null"]}}})
+    assert check({"type": "object", "properties": {"a": {"type": "null"}}})
+    assert check({"type": "object"})  # no properties
+    assert check({"type": "array", "items": {"type": "number"}})  # not an object at the root
+    assert check({"type": "object", "properties": {
+        "o": {"type": "object", "properties": {"deep": {"type": "array", "items": {
+            "type": "array", "items": {"type": "number"}}}}}}}) == [
+        "o.deep: unsupported type 'array' for array item"]
+    assert check({"type": "object", "properties": {
+        "e": {"oneOf": [{"title": "A", "const": 0}, {"title": "B", "const": 1}]},
+        "s": {"type": "string", "contentEncoding": "base64"}}}) == []
+    assert check({"type": "object", "properties": {"e": {"oneOf": [{"const": "a"}]}}})
+
+
+def test_every_signal_loads_in_foxglove() -> None:
+    signals = [getattr(topics, name) for name in topics.__all__ if name[0].isupper()]
+    signals += [topics.command_signal(("v_cmd", "omega_cmd", "brake_cmd"), "unicycle")]
+    for signal in signals:
+        assert foxglove_jsonschema.problems(topics.schema(signal)) == [], signal.__name__
 
 
 #: topic (of agent 0 where per agent) -> its signal
@@ -63,3 +135,31 @@ def test_the_log_carries_the_dataclass_schemas_and_fields(tmp_path) -> None:
         assert json.loads(by_topic[topic].data) == topics.schema(signal), topic
         assert by_topic[topic].name == f"cosim.{signal.__name__}"
         assert tuple(last[topic]) == topics.names(signal), topic
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("name", ["quick", "paper_unicycle_13", "crossing_13"])
+def test_every_json_topic_of_a_log_loads_in_foxglove(tmp_path, name) -> None:
+    """No schema of the log breaks a rule of Foxglove's loader, and the last message of every
+    JSON topic has the shape of its schema (nested lists of objects included)."""
+    s = load_scenario(ROOT / "scenarios" / f"{name}.toml", ["run.end_s=12"])
+    log = run(s, log_path=tmp_path / f"{name}.mcap").log_path
+    assert foxglove_jsonschema.log_problems(log) == {}
+    with log.open("rb") as f:
+        reader = make_reader(f)
+        summary = reader.get_summary()
+        json_topics = {c.topic: json.loads(summary.schemas[c.schema_id].data)
+                       for c in summary.channels.values() if c.message_encoding == "json"}
+        last, measured = {}, 0
+        for _, channel, message in reader.iter_messages(topics=list(json_topics)):
+            last[channel.topic] = decoded = json.loads(message.data)
+            if channel.topic.endswith("/relative") and decoded["measurements"]:
+                measured += 1
+                assert foxglove_jsonschema.mismatches(decoded, json_topics[channel.topic]) == []
+    for topic in ("/chute_00/relative", "/chute_00/beliefs", "/swarm/graph",
+                  "/chute_00/guidance", "/chute_00/command"):
+        assert topic in json_topics, topic
+    assert measured > 0
+    assert last["/swarm/graph"]["count"] == len(last["/swarm/graph"]["links"])
+    for topic, message in last.items():
+        assert foxglove_jsonschema.mismatches(message, json_topics[topic]) == [], topic
