@@ -25,6 +25,14 @@ For every agent i with the canopy open:
 A collapsed cell with nobody close holds the agent still horizontally (the cell is the point
 p_i). Agents not yet open, or landed, get zero commands.
 
+Wind (not in the report; issue 13). With the agents' estimates ŵ of the mean wind
+(``localization.estimate_wind``), the low level aims where the wind carries the agent onto C
+by the end of the step: the linear law (7) commands ``k_p (C − p) − ŵ``, the unicycle law (10)
+is aimed at ``C − ŵ dt``. What the agent cannot cancel over the step (:func:`uncancelled_wind`:
+a unicycle facing away from the wind drifts by all of it) is added to its cell's margin, like
+the push κ σ_w dt of the turbulence (:class:`controllers.voronoi.CellConfig`), so that a
+unicycle turning round in a 3 m/s wind is not carried onto a canopy below it.
+
 The point C (``AvoidanceConfig.centroid``)
 ------------------------------------------
 * ``"weighted"`` (default, the report's eq. 8 with Σ = 1e3 I): with σ = 31.6 m wider than the
@@ -70,7 +78,7 @@ from .model import ModelNames, OnboardModel, of_kind
 from .signals import AvoidanceInputs, Beliefs
 from .voronoi import Cell, CellConfig, agent_cell, cells
 
-__all__ = ["AvoidanceConfig", "AvoidanceOutput", "Avoidance", "exact_beliefs"]
+__all__ = ["AvoidanceConfig", "AvoidanceOutput", "Avoidance", "exact_beliefs", "uncancelled_wind"]
 
 
 @dataclass(frozen=True)
@@ -132,6 +140,23 @@ def exact_beliefs(truth_pos: np.ndarray, sigma_m: float = 1e-3
     return b.mean, b.cov, b.known
 
 
+def uncancelled_wind(kind: str, heading: np.ndarray, wind: np.ndarray, v_max: float
+                     ) -> np.ndarray:  # fmt: skip
+    """(N,) m/s: the part of the estimated wind ``wind`` (N, 2) an agent cannot cancel over the
+    next step. A unicycle flies forward only (v >= 0 along its heading h): facing into the
+    wind (h·w < 0) it can cancel the along-heading part and drifts by the cross part
+    ``|w - (h·w) h|``; facing away it drifts by all of ``|w|``. The linear kind flies any
+    velocity up to v_max: only ``max(0, |w| - v_max)`` is left."""
+    wind = np.asarray(wind, float)
+    speed = np.hypot(wind[:, 0], wind[:, 1])
+    if kind == "linear":
+        return np.maximum(0.0, speed - v_max)
+    h = np.column_stack([np.cos(heading), np.sin(heading)])
+    along = np.einsum("ij,ij->i", h, wind)
+    cross = np.abs(h[:, 0] * wind[:, 1] - h[:, 1] * wind[:, 0])
+    return np.where(along < 0.0, np.maximum(cross, speed - v_max), speed)
+
+
 def _escape_direction(kind: str, heading: float, to_goal: np.ndarray) -> np.ndarray:
     """Unit vector: the heading of a unicycle (it can go at once), else toward the goal (+x when
     the goal is here too)."""
@@ -154,10 +179,16 @@ class Avoidance:
         mean, cov, known = inputs.beliefs.mean, inputs.beliefs.cov, inputs.beliefs.known
         if cov is None:
             raise ValueError("the avoidance needs the beliefs' covariances")
+        wind = None if inputs.wind is None else np.asarray(inputs.wind, float)
         cfg = self.cfg
         n = len(goals)
         own = np.einsum("iik->ik", mean)
-        all_cells = cells(mean, cov, known, cfg.cell)
+        active = phase == 2
+        drift = None
+        if wind is not None:  # the cell also keeps room for the wind the agent cannot cancel
+            drift = np.where(active, uncancelled_wind(cfg.kind, heading, wind, cfg.v_max), 0.0)
+            drift = drift * cfg.dt
+        all_cells = cells(mean, cov, known, cfg.cell, drift_m=drift)
         commands = np.zeros((n, 3))
         centroids = own[:, :2].copy()
         used = np.asarray(goals, float).copy()
@@ -165,7 +196,6 @@ class Avoidance:
         emergency = np.zeros(n, bool)
         fitted = np.zeros(n, bool)
         z_min = np.array([c.z_min for c in all_cells])
-        active = phase == 2
         for i in np.flatnonzero(active):
             cell = all_cells[i]
             p = own[i, :2]
@@ -190,7 +220,8 @@ class Avoidance:
                 goal = p + cfg.goal_clip_m * away / norm
                 emergency[i] = True
                 exact = np.zeros_like(cov[i])
-                cell = agent_cell(i, beliefs_i, exact, known[i], replace(cfg.cell, kappa=0.0))
+                cell = agent_cell(i, beliefs_i, exact, known[i],
+                                  replace(cfg.cell, kappa=0.0, wind_push_m=0.0))
                 all_cells[i] = cell
             d = goal - p
             dist = float(np.linalg.norm(d))
@@ -206,10 +237,12 @@ class Avoidance:
             else:
                 c = weighted_centroid(cell.polygon, goal, cfg.pdf_sigma_m)
             centroids[i] = c
-            if cfg.kind == "linear":
-                commands[i, :2] = linear_velocity(p, c, cfg.k_p, cfg.v_max, cfg.dt)
-            else:
-                cmd = unicycle_command(p, float(heading[i]), c, cell.polygon, k_v=cfg.k_v,
+            if cfg.kind == "linear":  # ground motion u + w: u = k_p (C - p) - w
+                aim = c if wind is None else c - wind[i] / cfg.k_p
+                commands[i, :2] = linear_velocity(p, aim, cfg.k_p, cfg.v_max, cfg.dt)
+            else:  # aim where the wind carries the agent onto C by the end of the step
+                aim = c if wind is None else c - wind[i] * cfg.dt
+                cmd = unicycle_command(p, float(heading[i]), aim, cell.polygon, k_v=cfg.k_v,
                                        v_max=cfg.v_max, omega_max=cfg.omega_max)  # fmt: skip
                 commands[i, :2] = (cmd.v, cmd.omega)
                 cones[i] = cmd.cone

@@ -41,6 +41,7 @@ class DirectGuidance:
     k_p: float = 1.0
     k_v: float = 1.0
     brake_altitude_m: float = 100.0
+    dt: float = 1.0  # the step, s (how far one step of wind carries the agent)
     #: the onboard model (command bounds, sink rates); default the report's, of this kind
     model: OnboardModel | None = None
 
@@ -55,6 +56,7 @@ class DirectGuidance:
         """Commands for the next step: (vx_cmd, vy_cmd, brake_cmd) or (v_cmd, omega_cmd,
         brake_cmd), toward ``inputs.goals`` (default the target)."""
         pos, heading, goals = inputs.pos, inputs.heading, inputs.goals
+        wind = None if inputs.wind is None else np.asarray(inputs.wind, float)
         m = self.model
         pos = np.asarray(pos, float)
         assert pos.ndim == 2 and pos.shape[1] == 3, pos.shape
@@ -62,11 +64,13 @@ class DirectGuidance:
         d = goal - pos[:, :2]
         out = np.zeros((len(pos), 3))
         if self.kind == "linear":
-            u = self.k_p * d
+            u = self.k_p * d if wind is None else self.k_p * d - wind  # ground: u + w
             speed = np.linalg.norm(u, axis=1)
             scale = np.minimum(1.0, m.v_max_mps / np.maximum(speed, 1e-300))
             out[:, :2] = u * scale[:, None]
         else:
+            if wind is not None:  # aim upwind of the goal by one step of wind
+                d = d - wind * self.dt
             h = np.stack([np.cos(heading), np.sin(heading)], axis=1)
             along = np.einsum("ij,ij->i", h, d)
             across = h[:, 0] * d[:, 1] - h[:, 1] * d[:, 0]

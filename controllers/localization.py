@@ -10,7 +10,8 @@ believes about agent j):
    P_ii + R_rel (the correlation with i's own estimate is ignored, as in the report).
 3. **Tracking** of agents known but not measured this step: propagate the previous local
    (pre-consensus) belief with
-   the last input, heading and sink rate j shared, grow the covariance by the process model
+   the last input, heading, sink rate and wind estimate j shared, grow the covariance by the
+   process model
    (actuator noise, wind, heading uncertainty, and a change of j's inputs since it shared them,
    σ = ``track_maneuver`` times their bounds); drop j when its largest σ exceeds
    ``drop_ratio`` times i's own. A dropped agent is unknown: no placeholder position.
@@ -87,6 +88,9 @@ class LocalizationOutput:
     centroid_cov: np.ndarray  # (N, 3, 3)
     gps_nis: np.ndarray  # (N,) NaN where no GPS update
     compass_nis: np.ndarray  # (N,)
+    #: (N, 2) m/s each agent's estimate of the mean horizontal wind (zeros: not estimated)
+    wind: np.ndarray = field(default_factory=lambda: np.zeros((0, 2)))
+    wind_cov: np.ndarray = field(default_factory=lambda: np.zeros((0, 2, 2)))  # (N, 2, 2)
 
     @property
     def self_post(self) -> np.ndarray:
@@ -128,6 +132,7 @@ class Localization:
         self.shared_u = np.zeros((n, n, 3))
         self.shared_heading = np.zeros((n, n))
         self.shared_vz = np.zeros((n, n))
+        self.shared_wind = np.zeros((n, n, 2))  # j's wind estimate (m/s), 0 once j landed
         self.heading_var = np.zeros((n, n))  # variance of the tracked heading of j, rad^2
         self._prev_self = self.filters.position.copy()
 
@@ -169,7 +174,7 @@ class Localization:
             sigma_omega = np.hypot(cfg.noise_fraction, maneuver) * cfg.omega_max * dt
             self.heading_var[i, j] += sigma_omega**2
             heading_var = (speed * dt) ** 2 * self.heading_var[i, j]
-        mean[i, j, :2] += dxy
+        mean[i, j, :2] += dxy + self.shared_wind[i, j] * dt
         mean[i, j, 2] = np.maximum(0.0, mean[i, j, 2] + self.shared_vz[i, j] * dt)
         sigma_w = cfg.wind_sigma_mps * dt
         q_xy = sigma_v**2 + sigma_w**2 + heading_var
@@ -220,6 +225,8 @@ class Localization:
             self.shared_heading[i, j] = f.heading[j]
             self.shared_vz[i, j] = vz_own[j]
             self.heading_var[i, j] = f.heading_var[j]
+            self.shared_wind[i, j] = np.where((inputs.phase_after[j] == 3)[:, None], 0.0,
+                                              f.wind[j])  # fmt: skip
         mean[idx, idx] = own
         cov[idx, idx] = own_cov
         known[idx, idx] = True
@@ -244,5 +251,6 @@ class Localization:
             self_pre=own, self_pre_cov=own_cov, heading=f.heading.copy(), mean_pre=mean_pre,
             cov_pre=cov_pre, known_pre=known_pre, mean=mean_post, cov=cov_post,
             known=known_post, centroid=centroid, centroid_cov=centroid_cov,
-            gps_nis=f.gps_nis.copy(), compass_nis=f.compass_nis.copy(),
+            gps_nis=f.gps_nis.copy(), compass_nis=f.compass_nis.copy(), wind=f.wind,
+            wind_cov=f.wind_cov,
         )  # fmt: skip

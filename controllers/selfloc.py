@@ -6,7 +6,8 @@ State and shapes
 ----------------
 Every agent i has the state ``x = [x, y, z, θ]`` (m, m, m, rad; x east, y north, z up = height
 above ground, θ the heading from +x counter-clockwise, wrapped to [-π, π)) and its covariance
-``P`` (4×4). For the linear kind θ and its row and column of P are inert (always 0). The block's
+``P`` (4×4); with ``estimate_wind``, two wind states follow ("Wind" below). For the linear
+kind θ and its row and column of P are inert (always 0). The block's
 arrays are swarm-shaped: ``x (N, 4)``, ``P (N, 4, 4)``, ``position (N, 3)``,
 ``position_cov (N, 3, 3)``, ``heading (N,)``, commands ``(N, 3)``, phases ``(N,)`` int with the
 plant contract's codes 0 free fall, 1 opening, 2 open, 3 landed (DESIGN §3).
@@ -96,8 +97,21 @@ Differences from the original code (code notes §2.3, §4 bugs 6 and 8)
 * The estimated z is not clamped at 0 (a clamp biases the estimate); the landing sensor
   (phase 3) gives z = 0 instead.
 
-Limits: the wind is assumed white over the steps (``wind_tau = 0``); with a correlated wind
-(Gauss–Markov, tau > 0) the filter is optimistic unless the wind is added to the state. The
+Wind (``estimate_wind``; not in the report, which assumes still air on average)
+-------------------------------------------------------------------------------
+Two more states, the mean horizontal wind ``w̄ = [w_x, w_y]`` (m/s), a random walk of σ
+``wind_walk_mps`` per √s with the prior σ ``wind0_sigma_mps`` per axis. It carries the agent
+over the airborne part of the step, ``x⁺ = x + Δ(u) + w̄ dt end`` (F[x, w_x] = F[y, w_y] = dt end;
+landed agents: no motion, the wind states held), and the GPS residuals estimate it; the white
+turbulence σ_w stays in Q as above. The state is then ``[x, y, z, θ, w_x, w_y]`` (6); without
+it, the report's 4. Covariance intersection conditions θ and the wind states on the fused
+position alike. The estimate is shared with the neighbours (their tracks drift with it,
+:mod:`controllers.localization`) and compensated by the low level
+(:mod:`controllers.avoidance`). The scenario turns it on by default
+(``[localization] estimate_wind``); the block's default is the report's filter.
+
+Limits: the turbulence is assumed white over the steps (``wind_tau = 0``); a correlated
+turbulence (Gauss–Markov, tau > 0) is only partly followed by the random-walk wind states. The
 onboard SinkParams must match the plant's parameters (the master builds them from the plant
 parameters by name).
 """
@@ -133,10 +147,11 @@ __all__ = [
 
 PHASE_FREE_FALL, PHASE_OPENING, PHASE_OPEN, PHASE_LANDED = 0, 1, 2, 3
 
-#: state layout of every agent's filter
-IX, IY, IZ, ITHETA = 0, 1, 2, 3
+#: state layout of every agent's filter (the wind states only with ``estimate_wind``)
+IX, IY, IZ, ITHETA, IWX, IWY = 0, 1, 2, 3, 4, 5
 POS = slice(0, 3)
-N_STATE = 4
+WIND = slice(4, 6)
+N_STATE = 4  # without the wind
 
 #: variance (m²) of z once the agent reports ground contact (the plant clamps z to 0)
 LANDED_Z_VAR = 1e-6
@@ -539,6 +554,10 @@ class SelfLocConfig(ModelNames):
     p0_sigma_m: float = float(np.sqrt(3.0))
     p0_heading_sigma_rad: float = 0.006
     model: OnboardModel | None = None
+    #: estimate the mean horizontal wind as two more states (module docstring, "Wind")
+    estimate_wind: bool = False
+    wind_walk_mps: float = 0.02  # σ of the wind states' random walk, m/s per √s
+    wind0_sigma_mps: float = 5.0  # prior σ of the mean wind per axis, m/s
 
     def __post_init__(self) -> None:
         if self.kind not in ("linear", "unicycle"):
@@ -548,7 +567,10 @@ class SelfLocConfig(ModelNames):
             value = getattr(self, name)
             if not (np.isfinite(value) and value > 0):
                 raise ValueError(f"SelfLocConfig.{name} must be finite and > 0, not {value!r}")
-        for name in ("compass_sigma_rad", "p0_heading_sigma_rad"):
+        if not isinstance(self.estimate_wind, bool | np.bool_):
+            raise TypeError("SelfLocConfig.estimate_wind must be a bool")
+        for name in ("compass_sigma_rad", "p0_heading_sigma_rad", "wind_walk_mps",
+                     "wind0_sigma_mps"):  # fmt: skip
             value = getattr(self, name)
             if not (np.isfinite(value) and value >= 0):
                 raise ValueError(f"SelfLocConfig.{name} must be finite and >= 0, not {value!r}")
@@ -561,6 +583,11 @@ class SelfLocConfig(ModelNames):
     def n_state(self) -> int:
         """Dimension of the estimated state used for NEES: 3 (linear) or 4 (unicycle)."""
         return 3 if self.kind == "linear" else 4
+
+    @property
+    def dim(self) -> int:
+        """Dimension of every filter's state: 4, or 6 with the wind."""
+        return N_STATE + (2 if self.estimate_wind else 0)
 
 
 class _ExactArcEKF(ExtendedKalmanFilter):
@@ -577,8 +604,6 @@ def _wrap_residual(a: np.ndarray, b: np.ndarray) -> np.ndarray:
     return np.array([_wrap1(float(a[0]) - float(b[0]))])
 
 
-_H_GPS = np.hstack([np.eye(3), np.zeros((3, 1))])
-_H_COMPASS = np.array([[0.0, 0.0, 0.0, 1.0]])
 
 
 class SelfLocalization:
@@ -606,12 +631,17 @@ class SelfLocalization:
         self.n = n
         self.unicycle = cfg.kind == "unicycle"
         self.sink = SinkModel(cfg.sink, n)
+        self.dim = d = cfg.dim
         p0 = np.diag([cfg.p0_sigma_m**2] * 3
-                     + [cfg.p0_heading_sigma_rad**2 if self.unicycle else 0.0])  # fmt: skip
+                     + [cfg.p0_heading_sigma_rad**2 if self.unicycle else 0.0]
+                     + [cfg.wind0_sigma_mps**2] * (d - N_STATE))  # fmt: skip
+        self._h_gps = np.eye(3, d)
+        self._h_compass = np.eye(1, d, ITHETA)
         self.filters: list[KalmanFilter | ExtendedKalmanFilter] = []
         for i in range(n):
-            f = _ExactArcEKF(dim_x=N_STATE, dim_z=3) if self.unicycle else KalmanFilter(N_STATE, 3)
-            f.x = np.array([*x0[i], wrap_angle(heading0[i]) if self.unicycle else 0.0])
+            f = _ExactArcEKF(dim_x=d, dim_z=3) if self.unicycle else KalmanFilter(d, 3)
+            f.x = np.array([*x0[i], wrap_angle(heading0[i]) if self.unicycle else 0.0]
+                           + [0.0] * (d - N_STATE))  # fmt: skip
             f.P = p0.copy()
             f.R = cfg.gps_sigma_m**2 * np.eye(3)
             f.x_prior, f.P_prior = f.x.copy(), f.P.copy()
@@ -633,22 +663,38 @@ class SelfLocalization:
 
     @property
     def x(self) -> np.ndarray:
-        """(N, 4) states [x, y, z, θ] (m, m, m, rad)."""
-        return np.array([f.x for f in self.filters], dtype=float).reshape(self.n, N_STATE)
+        """(N, d) states [x, y, z, θ] (m, m, m, rad), then [w_x, w_y] (m/s) with the wind."""
+        return np.array([f.x for f in self.filters], dtype=float).reshape(self.n, self.dim)
 
     @property
     def P(self) -> np.ndarray:  # textbook name
-        """(N, 4, 4) state covariances."""
-        return np.array([f.P for f in self.filters], dtype=float).reshape(self.n, 4, 4)
+        """(N, d, d) state covariances."""
+        d = self.dim
+        return np.array([f.P for f in self.filters], dtype=float).reshape(self.n, d, d)
 
     @property
     def x_prior(self) -> np.ndarray:
-        """(N, 4) the states after the last predict (before its updates)."""
-        return np.array([f.x_prior for f in self.filters], dtype=float).reshape(self.n, N_STATE)
+        """(N, d) the states after the last predict (before its updates)."""
+        return np.array([f.x_prior for f in self.filters], dtype=float).reshape(self.n, self.dim)
 
     @property
     def P_prior(self) -> np.ndarray:
-        return np.array([f.P_prior for f in self.filters], dtype=float).reshape(self.n, 4, 4)
+        d = self.dim
+        return np.array([f.P_prior for f in self.filters], dtype=float).reshape(self.n, d, d)
+
+    @property
+    def wind(self) -> np.ndarray:
+        """(N, 2) the estimated mean horizontal wind (m/s); zeros without ``estimate_wind``."""
+        if self.dim == N_STATE:
+            return np.zeros((self.n, 2))
+        return self.x[:, WIND]
+
+    @property
+    def wind_cov(self) -> np.ndarray:
+        """(N, 2, 2) the covariance of :attr:`wind` (m²/s²); zeros without the wind."""
+        if self.dim == N_STATE:
+            return np.zeros((self.n, 2, 2))
+        return self.P[:, WIND, WIND]
 
     @property
     def position(self) -> np.ndarray:
@@ -740,9 +786,10 @@ class SelfLocalization:
         # variance of the duration (fraction²): the deployment hypotheses and the touchdown
         duration_var = (start_early - start) ** 2 / 3.0 + np.where(moving | landing, end_var, 0.0)
 
-        delta = np.zeros((n, N_STATE))
-        F = np.broadcast_to(np.eye(N_STATE), (n, N_STATE, N_STATE)).copy()
-        Q = np.zeros((n, N_STATE, N_STATE))
+        d = self.dim
+        delta = np.zeros((n, d))
+        F = np.broadcast_to(np.eye(d), (n, d, d)).copy()
+        Q = np.zeros((n, d, d))
         if self.unicycle:
             sv, sw = cfg.noise_fraction * cfg.v_max, cfg.noise_fraction * cfg.omega_max
             v_mean, v_var = clipped_normal_moments(u[:, 0], sv, 0.0, cfg.v_max)
@@ -752,7 +799,7 @@ class SelfLocalization:
             delta[:, ITHETA] = w_mean * dt_eff
             F[:, IX, ITHETA] = arc.dx_dtheta
             F[:, IY, ITHETA] = arc.dy_dtheta
-            G = np.zeros((n, N_STATE, 2))
+            G = np.zeros((n, d, 2))
             G[:, IX, 0], G[:, IY, 0] = arc.dx_dv, arc.dy_dv
             G[:, IX, 1], G[:, IY, 1] = arc.dx_domega, arc.dy_domega
             G[:, ITHETA, 1] = dt_eff
@@ -769,9 +816,14 @@ class SelfLocalization:
             Q[:, k, k] += (cfg.wind_sigma_mps * dt * end) ** 2 + (speed * dt) ** 2 * duration_var
         delta[:, IZ] = dz
         Q[:, IZ, IZ] += (cfg.wind_sigma_mps * dt) ** 2 + var_z
+        if d > N_STATE:  # the mean wind carries the agent over the airborne part of the step
+            F[:, IX, IWX] = F[:, IY, IWY] = dt * end
+            if self.unicycle:  # the EKF applies the increment (the KF applies F to x)
+                delta[:, IX:IY + 1] += (dt * end)[:, None] * x[:, WIND]
+            Q[:, IWX, IWX] = Q[:, IWY, IWY] = cfg.wind_walk_mps**2 * dt
         delta[landed] = 0.0
         Q[landed] = 0.0
-        F[landed] = np.eye(N_STATE)
+        F[landed] = np.eye(d)
 
         for i, f in enumerate(self.filters):
             if self.unicycle:
@@ -779,7 +831,7 @@ class SelfLocalization:
                 f.Q = Q[i]
                 f.predict(u=delta[i])
             else:
-                f.predict(u=delta[i], B=np.eye(N_STATE), F=F[i], Q=Q[i])
+                f.predict(u=delta[i], B=np.eye(d), F=F[i], Q=Q[i])
             xi = np.asarray(f.x, float).copy()
             Pi = np.asarray(f.P, float).copy()
             if landing[i]:  # on the ground: z = 0, known
@@ -816,16 +868,16 @@ class SelfLocalization:
         for i, f in enumerate(self.filters):
             if valid[i]:
                 if self.unicycle:
-                    f.update(gps[i], HJacobian=lambda _x: _H_GPS, Hx=lambda s: s[POS],
+                    f.update(gps[i], HJacobian=lambda _x: self._h_gps, Hx=lambda s: s[POS],
                              R=self._r_gps)  # fmt: skip
                 else:
-                    f.update(gps[i], R=self._r_gps, H=_H_GPS)
+                    f.update(gps[i], R=self._r_gps, H=self._h_gps)
                 y = np.asarray(f.y, float).reshape(3)
                 self.gps_innovation[i] = y
                 self.gps_nis[i] = float(y @ np.asarray(f.SI).reshape(3, 3) @ y)
                 self._finish(i)
             if self.unicycle and np.isfinite(compass[i]):
-                f.update(np.array([compass[i]]), HJacobian=lambda _x: _H_COMPASS,
+                f.update(np.array([compass[i]]), HJacobian=lambda _x: self._h_compass,
                          Hx=lambda s: s[ITHETA:ITHETA + 1], R=self._r_compass,
                          residual=_wrap_residual)  # fmt: skip
                 y = float(np.asarray(f.y).reshape(-1)[0])
@@ -835,7 +887,7 @@ class SelfLocalization:
 
     def _finish(self, i: int) -> None:
         f = self.filters[i]
-        xi = np.asarray(f.x, float).reshape(N_STATE).copy()
+        xi = np.asarray(f.x, float).reshape(self.dim).copy()
         xi[ITHETA] = _wrap1(float(xi[ITHETA])) if self.unicycle else 0.0
         self._set(i, xi, np.asarray(f.P, float))
         f.x_post, f.P_post = f.x.copy(), f.P.copy()
@@ -873,20 +925,28 @@ class SelfLocalization:
         vec = (omega[:, None] * np.einsum("nij,nj->ni", ia, x[:, POS])
                + (1 - omega)[:, None] * np.einsum("nij,nj->ni", ic, m))  # fmt: skip
         pos_f = np.einsum("nij,nj->ni", pf, vec)
-        # heading conditioned on the position: θ = θ̂ + G (p − p̂) + r, r independent of p
-        g = np.einsum("ni,nij->nj", P[:, ITHETA, POS], ia)  # (n, 3)
-        r = P[:, ITHETA, ITHETA] - np.einsum("ni,ni->n", g, P[:, ITHETA, POS])
+        # the other states (heading, wind) conditioned on the position: r = r̂ + G (p − p̂) + e,
+        # e independent of p, G = P_rp A⁻¹
+        d = self.dim
+        rest = np.arange(ITHETA, d)
+        g = np.einsum("nri,nij->nrj", P[:, rest][:, :, POS], ia)  # (n, d - 3, 3)
+        resid = P[:, rest][:, :, rest] - np.einsum("nri,nsi->nrs", g, P[:, rest][:, :, POS])
         for k, i in enumerate(idx):
             xi = x[k].copy()
             xi[POS] = pos_f[k]
-            Pi = np.zeros((N_STATE, N_STATE))
+            xi[rest] = x[k, rest] + g[k] @ (pos_f[k] - x[k, POS])
+            Pi = np.zeros((d, d))
             Pi[POS, POS] = pf[k]
+            cross = g[k] @ pf[k]  # (d - 3, 3)
+            Pi[3:, POS] = cross
+            Pi[POS, 3:] = cross.T
+            Pi[3:, 3:] = cross @ g[k].T + resid[k]
             if self.unicycle:
-                xi[ITHETA] = wrap_angle(x[k, ITHETA] + g[k] @ (pos_f[k] - x[k, POS]))
-                cross = g[k] @ pf[k]
-                Pi[ITHETA, POS] = cross
-                Pi[POS, ITHETA] = cross
-                Pi[ITHETA, ITHETA] = cross @ g[k] + max(r[k], 0.0)
+                xi[ITHETA] = _wrap1(float(xi[ITHETA]))
+                Pi[ITHETA, ITHETA] = cross[0] @ g[k, 0] + max(resid[k, 0, 0], 0.0)
+            else:
+                xi[ITHETA] = 0.0
+                Pi[ITHETA, :] = Pi[:, ITHETA] = 0.0
             self._set(int(i), xi, Pi)
             f = self.filters[int(i)]
             f.x_post, f.P_post = f.x.copy(), f.P.copy()

@@ -128,13 +128,16 @@ class AvoidanceInputs:
     """A step's inputs of the avoidance and low level.
 
     goals : (N, 2) m, the guidance's goals; heading : (N,) rad, each agent's estimate;
-    phase : (N,) the agents' phases; beliefs : with their covariances.
+    phase : (N,) the agents' phases; beliefs : with their covariances; wind : (N, 2) m/s each
+    agent's estimate of the mean horizontal wind, compensated by the low level (None: still
+    air, the report's).
     """
 
     goals: np.ndarray
     heading: np.ndarray
     phase: np.ndarray
     beliefs: Beliefs
+    wind: np.ndarray | None = None
 
 
 @dataclass(frozen=True)
@@ -145,3 +148,4 @@ class DirectInputs:
     pos: np.ndarray
     heading: np.ndarray
     goals: np.ndarray | None = None
+    wind: np.ndarray | None = None  # (N, 2) m/s the estimated wind, compensated (None: still)

@@ -11,7 +11,12 @@ deviation of the horizontal block, ``sqrt(λ_max(P[:2, :2]))``, and ``σ_z(P) = 
 
 Algorithm (agent i)
 -------------------
-1. Own size inflated by its uncertainty (13): ``δ̃_i = δ + κ σ_xy(P_i)``.
+1. Own size inflated by its uncertainty (13) and by the wind's push over the step,
+   ``w_s = κ σ_w dt`` (``wind_push_m``, from the wind σ the onboard model believes in; 0 gives
+   the report's cells): ``δ̃_i = δ + κ σ_xy(P_i) + w_s``. The agent ends the step where it
+   commanded plus the wind's displacement, within w_s per axis at the κ of the other margins,
+   so every use of δ̃_i below (the shrunk range 17, the shift 15–16, the landed keep-out)
+   keeps the pushed body on i's side.
 2. Sensing range shrunk once for i's size (17), when the agent can reach its rim in one step::
 
        R̃_s = max(ε, R_s − δ̃_i)  if s_i ≥ R_s − δ̃_i,   R̃_s = R_s otherwise,   R_s = R_c / 2.
@@ -46,11 +51,16 @@ Algorithm (agent i)
    ``z_j + δ_z + κ σ_z`` (i keeps its body δ_z above j's, with the 3σ margin of both beliefs);
    nobody below allows a descent of at most ``R_sv − κ σ_z(P_i)`` (R_sv = R_cv / 2)::
 
-       z_min = min(z_i, max(0, z_i − max(0, R_sv − κ σ_z(P_i)), max_j (z_j + δ_z + κ σ_z))).
+       z_min = min(z_i, max(0, z_i − max(0, R_sv − κ σ_z(P_i) − w_s),
+                                max_j (z_j + δ_z + κ σ_z + w_s,j))).
+
+   with the wind's push: i may be pushed w_s further down than it commands, and an airborne j
+   w_s up (w_s,j = 2 w_s; w_s for a j believed landed).
 
 8. ``Cell.near``: the agents of Ñ_i whose bodies already overlap i's horizontally,
-   ``d ≤ δ̃_i + δ + κ σ_xy(P_j)`` (candidates for the emergency rule of §IV-E4, which belongs to
-   guidance). They passed the vertical filter: agents far above or below are not near.
+   ``d ≤ δ + κ σ_xy(P_i) + δ + κ σ_xy(P_j)`` (no wind push: an overlap now, not a reach;
+   candidates for the emergency rule of §IV-E4, which belongs to guidance). They passed the
+   vertical filter: agents far above or below are not near.
 
 Safety argument (exact beliefs, bodies initially apart): when the generator is shifted the cell
 stays δ̃_i inside i's side of the bisector of p_i and p̃_j; when it is not, every point the agent
@@ -88,6 +98,10 @@ Ambiguities of the report, and differences from the original code
   (recomputed without uncertainties) is left to guidance.
 * The original's z_min candidates needed ``d̃ ≤ R_c + κ(σ_j + σ_i)``; here they are the agents of
   Ñ_i below i. sign(0) = 0 where the original divided by zero (NaN).
+* The wind's push w_s is not in the report: its cells count the agent's commanded reach and the
+  uncertainty of the beliefs, not the displacement the wind causes over the next step, so with
+  a 3 m/s gust an agent arriving next to a landed canopy is carried onto it (issue 13: 5
+  collisions in 6 runs of the paper's windy case). ``CellConfig.of`` sets w_s = κ σ_w dt.
 * Landed agents (``CellConfig.landed_obstacles``, off by default here, on in scenarios:
   ``[avoidance] landed_obstacles``): an agent believed on the ground (``z_j ≤
   landed_altitude_m + κ σ_z(P_j)``) no longer moves, so it is an obstacle, not a peer: its
@@ -139,12 +153,17 @@ class CellConfig:
     #: landed agents (believed at or below landed_altitude_m + κ σ_z) are obstacles, not peers
     landed_obstacles: bool = False
     landed_altitude_m: float = _REPORT.landed_altitude_m
+    #: w_s = κ σ_w dt: how far the wind can push the agent over one step, per axis, at κ
+    #: (0: the report's cells, which count no disturbance)
+    wind_push_m: float = 0.0
 
     @classmethod
     def of(cls, model: OnboardModel, dt: float, **rest: Any) -> CellConfig:
         """The cell of an agent flying ``model`` with a step of ``dt`` s: its body, κ and
-        landed rule, and the one-step reaches s = v_max dt and s_z = sink_open dt; ``rest``:
-        the other fields (ranges, ε, ...)."""
+        landed rule, the one-step reaches s = v_max dt and s_z = sink_open dt, and the wind's
+        push over a step w_s = κ σ_w dt (σ_w: the wind the model believes in); ``rest``: the
+        other fields (ranges, ε, ...)."""
+        rest.setdefault("wind_push_m", model.kappa * model.wind_sigma_mps * dt)
         return cls(body_radius_m=model.body_radius_m, body_height_m=model.body_height_m,
                    kappa=model.kappa, landed_altitude_m=model.landed_altitude_m,
                    reach_m=model.v_max_mps * dt, vertical_reach_m=model.sink_open_mps * dt,
@@ -174,6 +193,7 @@ class CellConfig:
             "reach_m",
             "vertical_reach_m",
             "landed_altitude_m",
+            "wind_push_m",
         ):
             if getattr(self, name) < 0:
                 raise ValueError(f"{name} must be >= 0, not {getattr(self, name)}")
@@ -275,10 +295,12 @@ def _cell_from_candidates(
     s_z_j: np.ndarray,
     cfg: CellConfig,
     circle: np.ndarray,
+    drift_i: float = 0.0,
 ) -> Cell:
     """The cell from i's own belief and those about candidate agents ``idx`` (sorted, K)."""
-    kappa, eps = cfg.kappa, cfg.epsilon
-    delta_i = cfg.body_radius_m + kappa * float(_sigma_xy(cov_ii))  # (13)
+    kappa, eps, push = cfg.kappa, cfg.epsilon, cfg.wind_push_m
+    body_i = cfg.body_radius_m + kappa * float(_sigma_xy(cov_ii))  # (13)
+    delta_i = body_i + push + drift_i  # (13) with the wind's push over the step
     sigma_z_i = float(_sigma_z(cov_ii))
 
     r_s = cfg.sensing_range_m  # (17), once, for i's own size
@@ -309,16 +331,20 @@ def _cell_from_candidates(
     gen_dist = d_tilde - shift  # ‖p_i − p̂_j‖
     generators = p_j[:, :2] + (proj + shift)[:, None] * u
 
-    near = keep & (d <= delta_i + cfg.body_radius_m + kappa * sigma_j)
+    near = keep & (d <= body_i + cfg.body_radius_m + kappa * sigma_j)
 
-    # (21) lower height limit
+    # (21) lower height limit, with the wind's push on i (down) and on an airborne j (up)
     z_i = float(p_i[2])
-    floor = z_i - max(0.0, cfg.vertical_sensing_range_m - kappa * sigma_z_i)
+    floor = z_i - max(0.0, cfg.vertical_sensing_range_m - kappa * sigma_z_i - push)
     below = keep & (dz >= 0.0)
     if below.any():
-        floor = max(
-            floor, float(np.max(p_j[below, 2] + cfg.body_height_m + kappa * sigma_z[below]))
-        )
+        pushes = push
+        if push > 0.0:
+            pushes = push * np.where(
+                believed_landed(p_j[below, 2], cov_j[below], cfg.landed_altitude_m, kappa),
+                1.0, 2.0)  # fmt: skip
+        floor = max(floor, float(np.max(p_j[below, 2] + cfg.body_height_m
+                                        + kappa * sigma_z[below] + pushes)))  # fmt: skip
     z_min = min(z_i, max(0.0, floor))
 
     # (3, 19) the disc clipped by the half-planes n·(q − p_i) ≤ ‖p_i − p̂_j‖ / 2, n = −u; a
@@ -383,6 +409,7 @@ def agent_cell(
     cfg: CellConfig,
     *,
     vertical_reach_m: np.ndarray | None = None,
+    drift_m: float = 0.0,
 ) -> Cell:
     """Agent i's cell and lower height limit from its own beliefs (module docstring, eqs 13–21).
 
@@ -394,6 +421,8 @@ def agent_cell(
     known_i : (N,) bool, which agents i knows; ``known_i[i]`` must be True.
     cfg : the swarm's :class:`CellConfig`.
     vertical_reach_m : optional (N,) m, s_z of every agent (default ``cfg.vertical_reach_m``).
+    drift_m : m, how far the mean wind carries i over the step beyond what its command can
+        cancel (the low level's; added to δ̃_i like the push w_s).
     """
     mean_i = np.asarray(mean_i, dtype=float)
     cov_i = np.asarray(cov_i, dtype=float)
@@ -410,7 +439,7 @@ def agent_cell(
     idx = idx[idx != i]
     return _cell_from_candidates(
         mean_i[i], cov_i[i], idx, mean_i[idx], cov_i[idx], float(s_z[i]), s_z[idx], cfg,
-        _unit_circle(cfg.circle_points),
+        _unit_circle(cfg.circle_points), _drift(drift_m),
     )  # fmt: skip
 
 
@@ -421,11 +450,13 @@ def cells(
     cfg: CellConfig,
     *,
     vertical_reach_m: np.ndarray | None = None,
+    drift_m: np.ndarray | None = None,
 ) -> list[Cell]:
     """Every agent's cell, ``cells(...)[i] == agent_cell(i, mean[i], cov[i], known[i], cfg)``.
 
     Shapes (DESIGN §4): ``mean (N, N, 3)`` m, ``cov (N, N, 3, 3)`` m², ``known (N, N)`` bool,
-    ``[i, j]`` = agent i's belief about agent j; ``vertical_reach_m`` optional (N,) m.
+    ``[i, j]`` = agent i's belief about agent j; ``vertical_reach_m`` optional (N,) m;
+    ``drift_m`` optional (N,) m, each agent's uncancelled wind drift (:func:`agent_cell`).
 
     Candidates: a belief can pass (18) only if ``d − κσ_xy(P_j) < R_c``. That test runs once,
     vectorized over all known beliefs of the swarm (no Python loop over pairs; it costs about as
@@ -442,6 +473,9 @@ def cells(
         raise ValueError("every agent must know itself (known[i, i] must be True)")
     s_z = _vertical_reach(n, cfg, vertical_reach_m)
     circle = _unit_circle(cfg.circle_points)
+    drift = np.zeros(n) if drift_m is None else np.asarray(drift_m, float)
+    if drift.shape != (n,) or not np.all(np.isfinite(drift)) or np.any(drift < 0):
+        raise ValueError(f"drift_m must be (N,) finite and >= 0, N = {n}")
 
     p = mean[diag, diag]
     with np.errstate(invalid="ignore"):  # unknown beliefs may hold anything
@@ -466,6 +500,14 @@ def cells(
                 s_z[idx],
                 cfg,
                 circle,
+                float(drift[i]),
             )  # fmt: skip
         )
     return out
+
+
+def _drift(value: float) -> float:
+    value = float(value)
+    if not (math.isfinite(value) and value >= 0):
+        raise ValueError(f"drift_m must be finite and >= 0, not {value}")
+    return value

@@ -69,7 +69,9 @@ class Master:
         self.t_ns = 0
         self.truth = np.zeros((self.n, 8))
         self.wall_s = 0.0
-        self.errors = LocalizationErrors(self.n)
+        loc = scenario.localization
+        self.errors = LocalizationErrors(
+            self.n, np.array(scenario.wind.mean_mps) if loc.enabled and loc.estimate_wind else None)
 
     def _info(self) -> RunInfo:
         md = getattr(getattr(self.plant, "file", None), "md", None)
@@ -156,7 +158,7 @@ class Master:
                     emergency_before = avoid.emergency
                 view = StepView(self.k, self.t_ns, self.truth, previous, commands, wind, frame,
                                 links, encounters, events, beliefs, avoid, guided,
-                                self._safety())  # fmt: skip
+                                self._safety(), getattr(self.plant, "last_wind", None))  # fmt: skip
                 for obs in self.observers:  # 7. observers
                     obs.observe(view)
         except PlantError as err:

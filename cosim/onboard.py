@@ -229,14 +229,18 @@ class Onboard:
         from controllers.signals import AvoidanceInputs, Beliefs, DirectInputs, GuidanceInputs
 
         localization, guidance, avoidance = self.localization, self.guidance, self.avoidance
+        wind = None
         if localization is None:
             pos, heading = truth[:, POS], truth[:, HEADING]
         elif beliefs is None:
             pos, heading = localization.filters.position, localization.filters.heading
         else:
             pos, heading = beliefs.self_post, beliefs.heading
+            if localization.cfg.selfloc.estimate_wind:
+                wind = beliefs.wind
         if guidance is None or (guidance.cfg.mode == "direct" and avoidance is None):
-            return self.direct.step(t_s, DirectInputs(pos, heading)).commands, None, None
+            direct = self.direct.step(t_s, DirectInputs(pos, heading, None, wind))
+            return direct.commands, None, None
         if localization is None:
             believed = Beliefs.exact(truth[:, POS])
         elif beliefs is None:
@@ -247,9 +251,9 @@ class Onboard:
         sink = self.model.sink_open_mps - (0.0 if previous is None else previous[:, 2])
         guided = guidance.step(t_s, GuidanceInputs(phase, believed, sink))
         if avoidance is None:
-            direct = self.direct.step(t_s, DirectInputs(pos, heading, guided.goals))
+            direct = self.direct.step(t_s, DirectInputs(pos, heading, guided.goals, wind))
             return direct.commands, None, guided
-        out = avoidance.step(t_s, AvoidanceInputs(guided.goals, heading, phase, believed))
+        out = avoidance.step(t_s, AvoidanceInputs(guided.goals, heading, phase, believed, wind))
         return out.commands, out, guided
 
 
@@ -277,7 +281,8 @@ def build_blocks(scenario: Scenario, model: OnboardModel, truth: np.ndarray,
     kind, dt, target = model.kind, s.run.step_s, tuple(s.swarm.target_m)
     mode = s.guidance.mode
     direct = (NoCommands() if mode == "none" else
-              config_of(DirectGuidance, s.lowlevel, kind=kind, target_xy=target, model=model))
+              config_of(DirectGuidance, s.lowlevel, kind=kind, target_xy=target, model=model,
+                        dt=dt))
     out = Onboard(model=model, direct=direct)
     if s.localization.enabled:
         selfloc = config_of(SelfLocConfig, s.localization, kind=kind, dt=dt, model=model,
@@ -292,14 +297,17 @@ def build_blocks(scenario: Scenario, model: OnboardModel, truth: np.ndarray,
         x0[:, 2] = np.maximum(x0[:, 2], 0.0)
         h0 = truth[:, HEADING] + s.sensors.compass.sigma_rad * rng.standard_normal(n)
         out.localization = Localization(cfg, x0, h0)
+    push = (model.kappa * model.wind_sigma_mps * dt
+            if s.avoidance.enabled and s.avoidance.wind_margin else 0.0)  # fmt: skip
     if mode != "none":
         out.guidance = Guidance(config_of(GuidanceConfig, s.guidance, target_xy=target, dt=dt,
-                                          model=model))  # fmt: skip
+                                          model=model, wind_push_m=push))  # fmt: skip
     if s.avoidance.enabled and mode != "none":
         cell = CellConfig.of(model, dt, comm_range_m=s.sensors.relative.range_m,
                              vertical_range_m=s.sensors.relative.vertical_range_m,
                              epsilon=s.avoidance.epsilon_m,
-                             landed_obstacles=s.avoidance.landed_obstacles)  # fmt: skip
+                             landed_obstacles=s.avoidance.landed_obstacles,
+                             wind_push_m=push)  # fmt: skip
         out.avoidance = Avoidance(config_of(AvoidanceConfig, s.lowlevel, s.avoidance, kind=kind,
                                             cell=cell, dt=dt, model=model))  # fmt: skip
     return out

@@ -265,6 +265,16 @@ class LocalizationSection(_Section):
     p0_sigma_m: NonNegative = Field(
         math.sqrt(3.0), description="initial own-position uncertainty per axis (report: P = 3 I)"
     )
+    estimate_wind: bool = Field(
+        True, description="estimate the mean horizontal wind onboard (two more filter states), "
+        "share it and compensate it; false: the report's filter, which assumes still air"
+    )
+    wind_walk_mps: NonNegative = Field(
+        0.02, description="random walk of the estimated wind, m/s per √s"
+    )
+    wind0_sigma_mps: Positive = Field(
+        5.0, description="prior σ of the mean wind per axis, m/s"
+    )
 
 
 class AvoidanceSection(_Section):
@@ -281,6 +291,10 @@ class AvoidanceSection(_Section):
         True,
         description="a landed agent is an obstacle (keep out of its body) rather than a peer "
         "(the bisector, with the one-step shift); false: the report's cells",
+    )
+    wind_margin: bool = Field(
+        True, description="the cells keep κ σ_w dt more room, for the wind's push over a step "
+        "(σ_w: the onboard model's wind); false: the report's cells"
     )
     body_radius_m: Positive = Field(_REPORT.body_radius_m,
                                     description="horizontal radius δ of a parachute")

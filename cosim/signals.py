@@ -43,6 +43,9 @@ class StepView:
     avoidance: AvoidanceOutput | None = None  # when avoidance runs
     guidance: GuidanceOutput | None = None  # when a guidance mode runs
     safety: SafetyFigures | None = None  # the safety monitor's figures so far
+    #: (N, 2) m/s the wind that acted on each agent over the step, as the plant reports it
+    #: (the built-in plants' wind_total_x/y); None where the plant does not
+    plant_wind: np.ndarray | None = None
 
 
 class SafetyFigures(NamedTuple):

@@ -136,6 +136,8 @@ class LogSetup:
     fmu_versions: dict[str, str]  # the plant's part of "cosim.versions"
     attachments: tuple[tuple[str, str, bytes], ...]  # name, media type, data (at log time 0)
     file: bool = True  # False: no MCAP file (a live view alone)
+    #: (2,) m/s the [wind] mean, when the agents estimate the wind (/chute_XX/wind); else None
+    mean_wind: tuple[float, float] | None = None
     live: tuple[str, int] | None = None  # (host, port) of the live view's WebSocket server
 
     @classmethod
@@ -157,6 +159,8 @@ class LogSetup:
             file=path is not None, live=live, groups=frozenset(s.record.groups),
             decimation=decimation,
             kind=info.kind,
+            mean_wind=(tuple(float(v) for v in s.wind.mean_mps[:2])
+                       if s.localization.enabled and s.localization.estimate_wind else None),
             origin=tuple(s.swarm.origin_lla), target=tuple(float(v) for v in s.swarm.target_m),
             trail_len=max(1, round(s.record.trail_s / s.run.step_s / decimation)),
             canopy_radius_m=info.model.body_radius_m, kappa=info.model.kappa,
@@ -179,6 +183,9 @@ class BeliefsRecord(NamedTuple):
     self_post_cov: np.ndarray  # (N, 3, 3) covariance of each agent's own position
     known: np.ndarray  # (N, N) bool
     centroid: np.ndarray  # (N, 3)
+    wind: np.ndarray | None = None  # (N, 2) the wind estimates, when the agents estimate it
+    wind_sigma: np.ndarray | None = None  # (N, 2) their σ
+    plant_wind: np.ndarray | None = None  # (N, 2) the wind acting on each agent, this step
 
 
 class AvoidanceRecord(NamedTuple):
@@ -274,9 +281,15 @@ def step_record(setup: LogSetup, view: StepView) -> StepRecord | None:
     beliefs = None
     b = view.beliefs
     if b is not None and "estimates" in groups:
+        wind = sigma = acting = None
+        if setup.mean_wind is not None:
+            wind = b.wind
+            sigma = np.sqrt(np.clip(np.diagonal(b.wind_cov, axis1=1, axis2=2), 0.0, None))
+            acting = view.wind[:, :2] if view.plant_wind is None else view.plant_wind
         beliefs = BeliefsRecord(
             b.self_pre, b.self_pre_cov, b.heading, b.gps_nis, b.compass_nis, b.mean,
             np.diagonal(b.cov, axis1=2, axis2=3), b.self_post_cov, b.known, b.centroid,
+            wind, sigma, acting,
         )  # fmt: skip
     safety = view.safety
     min_sep = float(safety.min_separation_m) if np.isfinite(safety.min_separation_m) else -1.0
@@ -322,7 +335,7 @@ class LogWriter:
         self.topics = {
             name: [agent_topic(i, name) for i in range(n)]
             for name in ("truth", "command", "gps", "compass", "relative", "location",
-                           "estimate", "estimate_fused", "estimate_error", "beliefs",
+                           "estimate", "estimate_fused", "estimate_error", "beliefs", "wind",
                            "centroid_estimate", "avoidance", "guidance")
         }  # fmt: skip
         self.t_ns = 0  # time of the last record written
@@ -507,6 +520,10 @@ class LogWriter:
         c_err = np.hypot(c[:, 0] - self.target[0], c[:, 1] - self.target[1])
         self._rows(topics["centroid_estimate"], sig.CentroidEstimate,
                    np.column_stack([c, c_err]), t)
+        if b.wind is not None:
+            error = np.hypot(*(b.wind - np.asarray(self.setup.mean_wind)).T)
+            self._rows(topics["wind"], sig.WindEstimate,
+                       np.column_stack([b.wind, b.wind_sigma, b.plant_wind, error]), t)
         sigma = np.sqrt(np.clip(b.cov_diag, 0.0, None))
         for i, topic in enumerate(topics["beliefs"]):
             js = np.flatnonzero(b.known[i])

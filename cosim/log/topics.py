@@ -20,9 +20,9 @@ from typing import Any
 import numpy as np
 
 __all__ = ["schema", "names", "records", "command_signal", "Truth", "GpsFix", "Compass",
-           "Centroid", "Estimate", "FusedEstimate", "EstimateError", "CentroidEstimate",
-           "Avoidance", "SwarmMetrics", "XY", "Offset", "Relative", "Belief", "Beliefs", "Link",
-           "Graph", "Guidance"]  # fmt: skip
+           "Centroid", "Estimate", "FusedEstimate", "EstimateError", "WindEstimate",
+           "CentroidEstimate", "Avoidance", "SwarmMetrics", "XY", "Offset", "Relative", "Belief",
+           "Beliefs", "Link", "Graph", "Guidance"]  # fmt: skip
 
 #: JSON-schema types of the scalar annotations a signal may use
 _JSON = {float: "number", int: "integer", bool: "boolean", str: "string"}
@@ -166,6 +166,21 @@ class EstimateError:
     vertical: float
     total: float
     pre_consensus_total: float
+
+
+@dataclass(frozen=True)
+class WindEstimate:
+    """``/chute_XX/wind``: the agent's estimate of the mean horizontal wind and its σ, the wind
+    acting on it over the step as the plant reports it (m/s), and the estimate's error against
+    the scenario's mean wind (m/s); only with ``localization.estimate_wind``."""
+
+    x: float
+    y: float
+    sigma_x: float
+    sigma_y: float
+    acting_x: float
+    acting_y: float
+    error_mps: float
 
 
 @dataclass(frozen=True)

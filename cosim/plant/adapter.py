@@ -123,6 +123,16 @@ class Plant:
         self.has_heading = "heading" in names
         self.has_wind = all(w in names for w in WIND_INPUTS)
         self.output_names = [names[o] for o in OUTPUTS if o in names]
+        #: the plant's own report of the horizontal wind acting on it (the built-in plants'
+        #: wind_total_x/y outputs), read beside the truth where it has them
+        self.n_truth = len(self.output_names)
+        self.wind_outputs = [w for w in ("wind_total_x", "wind_total_y")
+                             if getattr(self.file.variables.get(w), "causality", None) == "output"]
+        if len(self.wind_outputs) == 2:
+            self.output_names += self.wind_outputs
+        else:
+            self.wind_outputs = []
+        self.last_wind: np.ndarray | None = None
         self.input_names = [names[i] for i in KIND_INPUTS[self.kind]]
         if self.has_wind:
             self.input_names += [names[w] for w in WIND_INPUTS]
@@ -165,7 +175,10 @@ class Plant:
     def truth(self) -> np.ndarray:
         """(N, 8) x y z vx vy vz heading phase (heading 0 for a plant without one; phase in
         the contract's numbering 0..3)."""
-        out = self.array.read()
+        read = self.array.read()
+        out = read[:, : self.n_truth]
+        if self.wind_outputs:
+            self.last_wind = read[:, self.n_truth :].copy()
         truth = out.copy() if self.has_heading else np.insert(out, 6, 0.0, axis=1)
         phase = self.phases.to_contract(truth[:, 7])
         if np.isnan(phase).any():

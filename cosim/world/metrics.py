@@ -22,10 +22,13 @@ class LocalizationErrors:
     """Running sums of the squared localization errors: of each agent's own position while its
     canopy is open, and of every belief about another agent."""
 
-    def __init__(self, n: int):
+    def __init__(self, n: int, mean_wind: np.ndarray | None = None):
+        """mean_wind : (2,) m/s the [wind] mean the onboard wind estimates are held against
+        (None: the wind is not estimated)."""
         self.n = n
-        self.self_sq = self.others_sq = 0.0
-        self.self_count = self.others_count = 0
+        self.self_sq = self.others_sq = self.wind_sq = 0.0
+        self.self_count = self.others_count = self.wind_count = 0
+        self.mean_wind = None if mean_wind is None else np.asarray(mean_wind, float)[:2]
 
     def add(self, out: Any, truth: np.ndarray) -> None:
         """out : a LocalizationOutput (self_post, known, mean); truth : (N, 8)."""
@@ -33,6 +36,9 @@ class LocalizationErrors:
         open_ = truth[:, PHASE] == OPEN
         self.self_sq += float(np.sum((out.self_post - pos)[open_] ** 2))
         self.self_count += int(open_.sum())
+        if self.mean_wind is not None and len(out.wind) == self.n:
+            self.wind_sq += float(np.sum((out.wind - self.mean_wind)[open_] ** 2))
+            self.wind_count += int(open_.sum())
         i, j = np.nonzero(out.known & ~np.eye(self.n, dtype=bool))
         if len(i):
             self.others_sq += float(np.sum((out.mean[i, j] - pos[j]) ** 2))
@@ -44,6 +50,10 @@ class LocalizationErrors:
         others = (float(np.sqrt(self.others_sq / self.others_count)) if self.others_count
                   else None)  # fmt: skip
         return own, others
+
+    def wind_rmse(self) -> float | None:
+        """RMS of |ŵ − mean wind| (m/s) over the open-canopy agent-steps; None if not estimated."""
+        return float(np.sqrt(self.wind_sq / self.wind_count)) if self.wind_count else None
 
 
 def run_metrics(truth: np.ndarray, target_xy: np.ndarray, safety: SafetyMonitor,
@@ -59,7 +69,7 @@ def run_metrics(truth: np.ndarray, target_xy: np.ndarray, safety: SafetyMonitor,
         "wall_s": wall_s, "centroid_error_m": centroid_error, "rms_to_target_m": rms,
         "min_separation_m": min_sep, "collisions": safety.collisions,
         "near_misses": safety.near_misses, "self_loc_rmse_m": own, "others_loc_rmse_m": others,
-        "seed": seed, "run_index": run_index,
+        "wind_error_mps": errors.wind_rmse(), "seed": seed, "run_index": run_index,
     }  # fmt: skip
 
 

@@ -193,7 +193,8 @@ def test_fig2_case_c_uncertain_localization(reading):
 
 @st.composite
 def swarms(draw, max_n=12):
-    """(cfg, p (n, 3)): 2–12 agents at pairwise horizontal distances >= 2δ + 0.5 (bodies apart),
+    """(cfg, p (n, 3)): 2–12 agents at pairwise horizontal distances >= 2 (δ + w_s) + 0.5
+    (bodies apart, also once the wind pushes them),
     random heights (sometimes equal), configurations around the report's."""
     cfg = CellConfig(
         body_radius_m=draw(st.sampled_from([5.0, 0.5, 2.0, 8.0])),
@@ -201,9 +202,10 @@ def swarms(draw, max_n=12):
         comm_range_m=draw(st.sampled_from([50.0, 15.0, 20.0, 35.0, 100.0])),
         vertical_range_m=draw(st.sampled_from([50.0, 15.0, 80.0])),
         reach_m=draw(st.sampled_from([13.0, 0.0, 2.0, 6.0, 25.0])),
+        wind_push_m=draw(st.sampled_from([0.0, 0.0, 3.0, 9.0])),  # κ σ_w dt: none, 1, 3 m/s
     )
     n = draw(st.integers(2, max_n))
-    sep = 2 * cfg.body_radius_m + 0.5
+    sep = 2 * (cfg.body_radius_m + cfg.wind_push_m) + 0.5  # bodies, pushed, still apart
     side = sep * draw(st.floats(0.8, 5.0)) * math.sqrt(n)
     rng = np.random.default_rng(draw(st.integers(0, 2**32 - 1)))
     xy = []
@@ -260,7 +262,10 @@ def test_exact_beliefs_keep_bodies_apart(case):
         assert ci.z_min <= p[i, 2]
         for j in ci.neighbours:
             if p[j, 2] <= p[i, 2]:
-                margin = cfg.body_height_m + cfg.kappa * 2 * math.sqrt(EXACT_VAR)
+                # with the wind's push on i (down) and on j (up, unless it landed)
+                landed = p[j, 2] <= cfg.landed_altitude_m + cfg.kappa * math.sqrt(EXACT_VAR)
+                margin = (cfg.body_height_m + cfg.kappa * 2 * math.sqrt(EXACT_VAR)
+                          + cfg.wind_push_m * (1 if landed else 2))  # fmt: skip
                 assert ci.z_min >= min(p[i, 2], p[j, 2] + margin) - 1e-9
 
 
@@ -439,3 +444,55 @@ def test_inputs_are_validated():
     mean[0, 1, 0] = np.nan
     with pytest.raises(ValueError, match="finite"):
         cells(mean, cov, known, CFG)
+
+
+# ---------------------------------------------------------------------------------------------
+# the wind's push over a step (issue 13)
+
+
+@settings(max_examples=60, deadline=None)
+@given(st.floats(12.0, 60.0), st.floats(0.0, 2 * math.pi), st.floats(0.0, 12.0),
+       st.floats(0.0, 3.0), st.booleans())
+def test_the_pushed_body_stays_clear_of_a_landed_canopy(d, angle, push, sigma, report_reach):
+    """Every point of the cell, off by up to κσ_i (i's own error) and pushed by up to w_s in
+    any direction, keeps i's body clear of the landed body (within κσ_j of its belief): the
+    cell keeps 2δ + κσ_i + w_s + κσ_j from the landed belief (bodies apart at the start)."""
+    cfg = CellConfig(landed_obstacles=True, wind_push_m=push,
+                     reach_m=13.0 if report_reach else 30.0)  # fmt: skip
+    sigma_m = math.sqrt(sigma**2 + EXACT_VAR)
+    need = 2 * cfg.body_radius_m + 2 * cfg.kappa * sigma_m + push
+    assume(d > need + 0.1)
+    p = np.array([[d * math.cos(angle), d * math.sin(angle), 20.0], [0.0, 0.0, 0.0]])
+    mean, cov, known = swarm_beliefs(p, sigma_m**2)
+    cell = agent_cell(0, mean[0], cov[0], known[0], cfg)
+    assert cell.inflated_radius == pytest.approx(cfg.body_radius_m + cfg.kappa * sigma_m + push)
+    if cell.polygon is not None:  # None: collapsed, the agent holds still
+        assert cell.polygon.distance(Point(0.0, 0.0)) >= need - 1e-6
+
+
+def test_the_push_shrinks_the_cell_and_raises_z_min():
+    """w_s moves the bisector by w_s more (eq. 16 with δ̃_i + w_s), z_min by w_s above a landed
+    agent and 2 w_s above an airborne one, and shortens the free descent by w_s."""
+    still, windy = CellConfig(), CellConfig(wind_push_m=9.0)
+    p = np.array([[0.0, 0.0, 300.0], [30.0, 0.0, 300.0]])
+    a = agent_cell(0, *(x[0] for x in swarm_beliefs(p)), still)
+    b = agent_cell(0, *(x[0] for x in swarm_beliefs(p)), windy)
+    assert support(a.polygon, [1, 0]) - support(b.polygon, [1, 0]) == pytest.approx(9.0, abs=1e-3)
+    assert b.polygon.area < a.polygon.area
+    for z_j, pushes in ((0.0, 1), (270.0, 2)):  # landed below, airborne below
+        p = np.array([[0.0, 0.0, 300.0], [8.0, 0.0, z_j]])
+        a = agent_cell(0, *(x[0] for x in swarm_beliefs(p)), still)
+        b = agent_cell(0, *(x[0] for x in swarm_beliefs(p)), windy)
+        assert b.z_min - a.z_min == pytest.approx(9.0 * pushes, abs=1e-6)
+    alone = np.array([[0.0, 0.0, 300.0]])
+    a = agent_cell(0, *(x[0] for x in swarm_beliefs(alone)), still)
+    b = agent_cell(0, *(x[0] for x in swarm_beliefs(alone)), windy)
+    assert b.z_min - a.z_min == pytest.approx(9.0, abs=1e-6)
+
+
+def test_the_model_gives_the_push():
+    from controllers.model import OnboardModel
+
+    cfg = CellConfig.of(OnboardModel(wind_sigma_mps=3.0, kappa=2.0), 0.5)
+    assert cfg.wind_push_m == pytest.approx(2.0 * 3.0 * 0.5)
+    assert CellConfig.of(OnboardModel(wind_sigma_mps=3.0), 1.0, wind_push_m=0.0).wind_push_m == 0

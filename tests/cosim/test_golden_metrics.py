@@ -1,6 +1,9 @@
 """Behaviour unchanged by refactoring (issue [wiring]): the metrics of fixed runs are
 bit-identical (equal floats, equal counts) to those recorded before the wiring layer was
-rebuilt, in ``tests/cosim/data/golden_metrics.json``.
+rebuilt, in ``tests/cosim/data/golden_metrics.json``. Since issue [robust-landing] the defaults
+add the wind to the cells and estimate it onboard; with both switched off
+(:data:`REPORT_WIND`) the runs are still those of the recording, to the bit: the report's
+behaviour stays available.
 
 Re-record only for a change that is meant to move them, and say so in the commit:
 ``python -m tests.cosim.test_golden_metrics --record``.
@@ -48,16 +51,23 @@ BELIEFS_BEFORE = ["onboard.sink_open_mps=4.871", "onboard.sink_min_mps=1.218"]
 NOISE_BEFORE = f"onboard.noise_fraction={0.1 / 3!r}"
 
 
+#: the report's still air: no wind margin in the cells (nor the guidance), no wind estimation
+REPORT_WIND = ["avoidance.wind_margin=false", "localization.estimate_wind=false"]
+#: metrics added since the recording (None with REPORT_WIND)
+ADDED = {"wind_error_mps"}
+
+
 def metrics(name: str) -> dict:
     scenario, overrides = CASES[name]
     path = ROOT / "scenarios" / f"{scenario}.toml"
     beliefs = list(BELIEFS_BEFORE)
     if "noise_fraction" not in load_scenario(path).plant.parameters:
         beliefs.append(NOISE_BEFORE)
-    s = load_scenario(path, ["record.enabled=false", *beliefs, *overrides])
+    s = load_scenario(path, ["record.enabled=false", *beliefs, *REPORT_WIND, *overrides])
     result = run(s)
     assert result.status == "ok", result.error
-    return {k: v for k, v in result.metrics.items() if k not in NOT_COMPARED}
+    assert all(result.metrics[k] is None for k in ADDED)
+    return {k: v for k, v in result.metrics.items() if k not in NOT_COMPARED | ADDED}
 
 
 @pytest.mark.slow

@@ -13,8 +13,7 @@ from foxglove_schemas_protobuf.SceneEntity_pb2 import SceneEntity
 from foxglove_schemas_protobuf.SceneUpdate_pb2 import SceneUpdate
 from mcap.reader import make_reader
 
-from cosim.log import scene
-from cosim.log import topics
+from cosim.log import scene, topics
 from cosim.master import run
 from cosim.scenario import load_scenario
 

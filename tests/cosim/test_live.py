@@ -59,11 +59,27 @@ async def _listen(port: int, enough: int, timeout_s: float = 120.0) -> tuple[dic
     channels: dict[int, dict] = {}
     subscribed: dict[int, dict] = {}
     got: dict[str, list[tuple[int, bytes]]] = {}
+    async def subscribe(wanted: list[dict]) -> None:
+        new = []
+        for c in wanted:
+            sid = len(subscribed) + 1
+            subscribed[sid] = c
+            new.append({"id": sid, "channelId": c["id"]})
+        if new:
+            await ws.send(json.dumps({"op": "subscribe", "subscriptions": new}))
+
     async with ws:
         end = time.monotonic() + timeout_s
+        retry = time.monotonic() + 1.0
         while time.monotonic() < end:
             if len(got) == len(TOPICS) and all(len(v) >= enough for v in got.values()):
                 break
+            if time.monotonic() > retry:
+                # a subscription the server refused (a channel advertised to us before the
+                # server could take subscriptions to it, on a busy machine): ask again
+                retry = time.monotonic() + 1.0
+                await subscribe([c for c in channels.values()
+                                 if c["topic"] in TOPICS and c["topic"] not in got])
             try:
                 frame = await asyncio.wait_for(ws.recv(), 0.5)
             except TimeoutError:
@@ -74,15 +90,9 @@ async def _listen(port: int, enough: int, timeout_s: float = 120.0) -> tuple[dic
                 message = json.loads(frame)
                 if message["op"] != "advertise":
                     continue
-                new = []
                 for c in message["channels"]:
                     channels[c["id"]] = c
-                    if c["topic"] in TOPICS:
-                        sid = len(subscribed) + 1
-                        subscribed[sid] = c
-                        new.append({"id": sid, "channelId": c["id"]})
-                if new:
-                    await ws.send(json.dumps({"op": "subscribe", "subscriptions": new}))
+                await subscribe([c for c in message["channels"] if c["topic"] in TOPICS])
             else:  # MessageData: opcode 1, subscription id u32, log time u64, payload
                 opcode, sid, log_time = struct.unpack_from("<BIQ", frame)
                 assert opcode == 1

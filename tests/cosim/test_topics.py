@@ -12,10 +12,10 @@ import pytest
 from mcap.reader import make_reader
 
 from cosim.log import topics
-
-from . import foxglove_jsonschema
 from cosim.master import run
 from cosim.scenario import load_scenario
+
+from . import foxglove_jsonschema
 
 ROOT = Path(__file__).resolve().parents[2]
 

@@ -1,0 +1,244 @@
+"""Wind onboard (issue 13): the self-localization's wind states against the plant's true mean
+wind, the low level's compensation, the tracking of the others with the wind they share, and
+covariance intersection with the wind states."""
+
+from __future__ import annotations
+
+import json
+import math
+from pathlib import Path
+
+import numpy as np
+import pytest
+from mcap.reader import make_reader
+
+from controllers.avoidance import Avoidance, AvoidanceConfig
+from controllers.direct import DirectGuidance
+from controllers.localization import Localization, LocalizationConfig
+from controllers.lowlevel import unicycle_command
+from controllers.model import OnboardModel
+from controllers.selfloc import SelfLocalization, SelfLocConfig
+from controllers.signals import AvoidanceInputs, Beliefs, DirectInputs, LocalizationInputs
+from controllers.voronoi import CellConfig
+
+ROOT = Path(__file__).resolve().parents[2]
+
+
+# ------------------------------------------------------------------------ the filter
+
+
+def _kinematic_filter_run(wind, sigma_w, steps, rng, estimate=True):
+    """A linear KF over a kinematic agent (truth x+ = x + u dt + (w̄ + σ_w n) dt, with the
+    mean wind w̄ a random walk of the filter's σ, GPS each step) with the filter's own vertical
+    model for z; returns the filter and the final true mean wind."""
+    model = OnboardModel(kind="linear", noise_fraction=0.0, wind_sigma_mps=sigma_w)
+    cfg = SelfLocConfig(kind="linear", model=model, estimate_wind=estimate)
+    x = np.array([[0.0, 0.0, 3000.0]])
+    f = SelfLocalization(cfg, x.copy(), np.zeros(1))
+    phase = np.full(1, 2)
+    u = np.array([[2.0, -1.0, 0.0]])
+    wind = np.array(wind, float)
+    for _ in range(steps):
+        f.predict(u, phase, phase)
+        z_model = f.x_prior[0, 2]  # the onboard sink model is the truth of z here
+        wind += cfg.wind_walk_mps * math.sqrt(cfg.dt) * rng.standard_normal(2)
+        x[0, :2] += (u[0, :2] + wind + sigma_w * rng.standard_normal(2)) * cfg.dt
+        x[0, 2] = z_model + sigma_w * cfg.dt * rng.standard_normal()
+        gps = x + cfg.gps_sigma_m * rng.standard_normal((1, 3))
+        f.update(gps, np.ones(1, bool), np.zeros(1))
+    return f, wind
+
+
+def test_the_wind_states_converge_to_the_mean_wind_consistently():
+    """Over 40 runs of an agent in a wind that follows the filter's model, the wind estimate's
+    error is within its σ: the normalized squared error has the mean 2 of a χ² with 2 dof, and
+    the σ has shrunk from the prior's 5 m/s."""
+    rng = np.random.default_rng(7)
+    wind = np.array([3.0, -2.0])
+    nees = []
+    for _ in range(40):
+        f, true_wind = _kinematic_filter_run(wind, 1.0, 150, rng)
+        e = f.wind[0] - true_wind
+        nees.append(float(e @ np.linalg.solve(f.wind_cov[0], e)))
+        assert np.sqrt(np.diag(f.wind_cov[0])).max() < 0.25
+    # χ²(2) over 40 runs: mean 2, standard error 2/√40 ≈ 0.32
+    assert 2.0 - 3 * 0.32 < np.mean(nees) < 2.0 + 3 * 0.32
+
+
+def test_without_the_wind_states_the_filter_lags_the_mean_wind():
+    """The report's filter (still air) trails a 3.6 m/s wind: its position error is biased;
+    with the wind states it is not."""
+    rng = np.random.default_rng(3)
+    wind = np.array([3.0, -2.0])
+    model = OnboardModel(kind="linear", noise_fraction=0.0, wind_sigma_mps=1.0)
+    errors = {}
+    for estimate in (False, True):
+        cfg = SelfLocConfig(kind="linear", model=model, estimate_wind=estimate)
+        f = SelfLocalization(cfg, np.array([[0.0, 0.0, 3000.0]]), np.zeros(1))
+        x = np.array([[0.0, 0.0, 3000.0]])
+        err = []
+        for k in range(200):
+            f.predict(np.zeros((1, 3)), np.full(1, 2), np.full(1, 2))
+            x[0, :2] += wind + rng.standard_normal(2)
+            x[0, 2] = f.x_prior[0, 2]
+            f.update(x + cfg.gps_sigma_m * rng.standard_normal((1, 3)), np.ones(1, bool),
+                     np.zeros(1))  # fmt: skip
+            if k >= 50:
+                err.append(f.position[0, :2] - x[0, :2])
+        errors[estimate] = np.mean(err, axis=0)
+    assert np.linalg.norm(errors[False]) > 1.0  # behind, downwind side
+    assert np.linalg.norm(errors[True]) < 0.3
+
+
+def test_the_wind_states_are_off_by_default_and_the_state_keeps_the_report_layout():
+    f = SelfLocalization(SelfLocConfig(kind="unicycle"), np.zeros((2, 3)), np.zeros(2))
+    assert f.x.shape == (2, 4) and f.P.shape == (2, 4, 4)
+    assert np.array_equal(f.wind, np.zeros((2, 2)))
+    g = SelfLocalization(SelfLocConfig(kind="unicycle", estimate_wind=True), np.zeros((2, 3)),
+                         np.zeros(2))  # fmt: skip
+    assert g.x.shape == (2, 6) and g.P.shape == (2, 6, 6)
+    assert g.wind_cov[0] == pytest.approx(25.0 * np.eye(2))
+
+
+def test_covariance_intersection_keeps_the_wind_conditioned_on_the_position():
+    """After CI the state stays symmetric positive semi-definite, and a wind uncorrelated with
+    the position is left as it was."""
+    cfg = SelfLocConfig(kind="unicycle", estimate_wind=True)
+    f = SelfLocalization(cfg, np.zeros((1, 3)), np.zeros(1))
+    f.filters[0].x[4:] = [2.0, -1.0]
+    before = f.x.copy(), f.P.copy()
+    f.fuse(np.array([[1.0, 1.0, 0.0]]), np.eye(3)[None], np.ones(1, bool))
+    x, P = f.x, f.P
+    assert np.allclose(P, np.swapaxes(P, 1, 2)) and np.linalg.eigvalsh(P[0]).min() > -1e-12
+    assert np.array_equal(x[0, 4:], before[0][0, 4:])
+    assert np.allclose(P[0, 4:, 4:], before[1][0, 4:, 4:])
+
+
+# ------------------------------------------------------------------------ the low level
+
+
+def test_the_linear_low_level_lands_on_its_point_in_a_known_wind():
+    """k_p = 1/dt: without wind the agent reaches C in one step (eq. 7); with a wind ŵ it
+    commands u = k_p (C - p) - ŵ, so that its ground motion (u + ŵ) dt still ends on C."""
+    cfg = AvoidanceConfig(kind="linear", cell=CellConfig(), k_p=1.0, brake_altitude_m=0.0,
+                          centroid="goal")  # fmt: skip
+    pos = np.array([[0.0, 0.0, 500.0]])
+    goals = np.array([[6.0, 3.0]])
+    wind = np.array([[2.5, -1.5]])
+    out = Avoidance(cfg).step(0.0, AvoidanceInputs(goals, np.zeros(1), np.full(1, 2),
+                                                   Beliefs.exact(pos), wind))  # fmt: skip
+    ground = pos[0, :2] + (out.commands[0, :2] + wind[0]) * cfg.dt
+    assert ground == pytest.approx(goals[0])
+    still = Avoidance(cfg).step(0.0, AvoidanceInputs(goals, np.zeros(1), np.full(1, 2),
+                                                     Beliefs.exact(pos)))  # fmt: skip
+    assert still.commands[0, :2] == pytest.approx(goals[0])
+
+
+def test_the_unicycle_aims_upwind_of_its_point():
+    """The unicycle law is aimed at C - ŵ dt: facing the wind at its point it flies at the
+    wind's speed (holding station); downwind of its goal it flies faster."""
+    cfg = AvoidanceConfig(kind="unicycle", cell=CellConfig(), brake_altitude_m=0.0,
+                          centroid="goal")  # fmt: skip
+    pos = np.array([[0.0, 0.0, 500.0]])
+    heading = np.array([math.pi])  # facing -x, into a +x wind
+    wind = np.array([[3.0, 0.0]])
+    at_goal = pos[:, :2].copy()
+    out = Avoidance(cfg).step(0.0, AvoidanceInputs(at_goal, heading, np.full(1, 2),
+                                                   Beliefs.exact(pos), wind))  # fmt: skip
+    ref = unicycle_command(pos[0, :2], math.pi, at_goal[0] - wind[0], out.cells[0].polygon)
+    assert out.commands[0, :2] == pytest.approx([ref.v, ref.omega])
+    assert out.commands[0, 0] == pytest.approx(3.0)  # v = k_v h·(C - ŵ dt - p) = |ŵ|
+    d = DirectGuidance(kind="unicycle", target_xy=(0.0, 0.0), brake_altitude_m=0.0)
+    v = d.step(0.0, DirectInputs(pos, heading, at_goal, wind)).commands[0, 0]
+    assert v == pytest.approx(3.0)
+    lin = DirectGuidance(kind="linear", target_xy=(0.0, 0.0), brake_altitude_m=0.0)
+    u = lin.step(0.0, DirectInputs(pos, heading, at_goal, wind)).commands[0, :2]
+    assert u == pytest.approx(-wind[0])
+
+
+# ------------------------------------------------------------------------ the others
+
+
+def test_a_tracked_agent_drifts_with_the_wind_it_shared():
+    """Agent 0 measures agent 1 once, then loses it: its track of 1 moves by the wind 1
+    estimates (shared at the contact), not only by 1's commands."""
+    model = OnboardModel(kind="linear", noise_fraction=0.0)
+    selfloc = SelfLocConfig(kind="linear", model=model, estimate_wind=True)
+    cfg = LocalizationConfig(selfloc=selfloc)
+    x0 = np.array([[0.0, 0.0, 500.0], [30.0, 0.0, 500.0]])
+    loc = Localization(cfg, x0.copy(), np.zeros(2))
+    loc.filters.filters[1].x[4:] = [4.0, 0.0]  # agent 1 believes in a 4 m/s east wind
+    phase = np.full(2, 2)
+    zero = np.zeros((2, 3))
+    seen = LocalizationInputs(zero, phase, phase, x0, np.zeros(2, bool), np.zeros(2),
+                              np.array([[0, 1]]), (x0[1] - x0[0])[None], np.zeros((0, 2), int))
+    first = loc.step(1.0, seen)
+    lost = LocalizationInputs(zero, phase, phase, x0, np.zeros(2, bool), np.zeros(2),
+                              np.zeros((0, 2), int), np.zeros((0, 3)), np.zeros((0, 2), int))
+    second = loc.step(2.0, lost)
+    moved = second.mean_pre[0, 1, :2] - first.mean_pre[0, 1, :2]
+    assert moved == pytest.approx([4.0 * selfloc.dt, 0.0], abs=0.05)
+    assert first.wind.shape == (2, 2) and first.wind[1] == pytest.approx([4.0, 0.0], abs=0.1)
+
+
+# ------------------------------------------------------------------------ end to end
+
+
+@pytest.mark.slow
+def test_the_swarm_estimates_the_plant_wind_and_logs_it(tmp_path):
+    """On the linear plant FMU with a 3.6 m/s mean wind and 1 m/s turbulence, the agents'
+    estimates converge on the plant's mean wind (the scenario's), the run reports their
+    error, and /chute_XX/wind carries the estimate, its σ and the wind acting on the agent."""
+    from cosim.master import run
+    from cosim.scenario import load_scenario
+
+    s = load_scenario(ROOT / "scenarios" / "paper_linear_9.toml",
+                      ["run.end_s=120", "wind.mean_mps=[3.0, -2.0, 0.0]",
+                       "record.writer=inline"])  # fmt: skip
+    result = run(s, log_path=tmp_path / "w.mcap")
+    assert 0.0 < result.metrics["wind_error_mps"] < 0.5
+    with result.log_path.open("rb") as f:
+        rows = [json.loads(m.data) for _, _, m in make_reader(f).iter_messages(
+            topics=["/chute_00/wind"])]  # fmt: skip
+    assert len(rows) > 100
+    last = rows[-1]
+    assert last["x"] == pytest.approx(3.0, abs=0.5) and last["y"] == pytest.approx(-2.0, abs=0.5)
+    assert last["sigma_x"] < 0.3 and last["error_mps"] < 0.5
+    acting = np.array([[r["acting_x"], r["acting_y"]] for r in rows])
+    # the plant's own wind: the mean plus white turbulence of σ 1 m/s
+    assert acting.mean(axis=0) == pytest.approx([3.0, -2.0], abs=0.3)
+    assert acting.std(axis=0) == pytest.approx([1.0, 1.0], abs=0.25)
+    off = load_scenario(ROOT / "scenarios" / "paper_linear_9.toml",
+                        ["run.end_s=30", "localization.estimate_wind=false"])
+    assert run(off).metrics["wind_error_mps"] is None
+
+
+def test_what_the_wind_leaves_uncancelled():
+    """A unicycle into the wind cancels its along-heading part, not the cross part; facing away
+    it cancels nothing; the linear kind cancels up to v_max."""
+    from controllers.avoidance import uncancelled_wind
+
+    wind = np.array([[3.0, 0.0]] * 4)
+    heading = np.array([math.pi, 0.0, math.pi / 2, 3 * math.pi / 4])
+    got = uncancelled_wind("unicycle", heading, wind, 13.0)
+    assert got == pytest.approx([0.0, 3.0, 3.0, 3.0 / math.sqrt(2)])
+    assert uncancelled_wind("linear", heading, wind, 13.0) == pytest.approx([0.0] * 4)
+    assert uncancelled_wind("linear", heading, 5 * wind, 13.0) == pytest.approx([2.0] * 4)
+
+
+def test_a_unicycle_facing_downwind_keeps_more_room():
+    """The cell of a unicycle facing away from a 3 m/s wind keeps 3 m more from a neighbour
+    (its δ̃ grows by the drift it cannot cancel); facing into it, nothing changes."""
+    cfg = AvoidanceConfig(kind="unicycle", cell=CellConfig(), brake_altitude_m=0.0)
+    pos = np.array([[0.0, 0.0, 300.0], [30.0, 0.0, 300.0]])
+    goals = pos[:, :2].copy()
+    wind = np.array([[3.0, 0.0], [3.0, 0.0]])
+    radius = {}
+    for name, heading in (("away", 0.0), ("into", math.pi)):
+        out = Avoidance(cfg).step(0.0, AvoidanceInputs(goals, np.full(2, heading), np.full(2, 2),
+                                                       Beliefs.exact(pos), wind))  # fmt: skip
+        radius[name] = out.cells[0].inflated_radius
+    still = Avoidance(cfg).step(0.0, AvoidanceInputs(goals, np.zeros(2), np.full(2, 2),
+                                                     Beliefs.exact(pos)))  # fmt: skip
+    assert radius["into"] == pytest.approx(still.cells[0].inflated_radius)
+    assert radius["away"] == pytest.approx(still.cells[0].inflated_radius + 3.0)
