@@ -46,7 +46,7 @@ Every agent i with the canopy open, on its own beliefs:
 5. the goal is pushed out of the discs of radius ``landed_clearance_m`` + ``wind_push_m``
    round the agents believed landed (:func:`keep_clear`): a goal on a landed canopy cannot be
    reached, and one on the edge of the avoidance's keep-out (which grows by the wind's push
-   over a step, κ σ_w dt) would park the agent where a gust carries it in.
+   over a step, κ σ_w dt; not in the report) would park the agent where a gust carries it in.
 
 Differences from the original MATLAB code (reference notes §2.8, bugs 9 and 10), on purpose:
 

@@ -297,8 +297,8 @@ def build_blocks(scenario: Scenario, model: OnboardModel, truth: np.ndarray,
         x0[:, 2] = np.maximum(x0[:, 2], 0.0)
         h0 = truth[:, HEADING] + s.sensors.compass.sigma_rad * rng.standard_normal(n)
         out.localization = Localization(cfg, x0, h0)
-    push = (model.kappa * model.wind_sigma_mps * dt
-            if s.avoidance.enabled and s.avoidance.wind_margin else 0.0)  # fmt: skip
+    margin = s.avoidance.enabled and s.avoidance.wind_margin
+    push = model.kappa * model.wind_sigma_mps * dt if margin else 0.0  # the push over a step
     if mode != "none":
         out.guidance = Guidance(config_of(GuidanceConfig, s.guidance, target_xy=target, dt=dt,
                                           model=model, wind_push_m=push))  # fmt: skip
