@@ -16,9 +16,10 @@ so two invocations that differ by a ``--set`` (``localization.estimate_wind=fals
 same releases and draws. For each scenario and condition it prints: collisions, runs with a
 collision, the 95 % upper bound on the collision rate per run (Clopper–Pearson; 3/N when none),
 near misses, the 5 % and 50 % quantiles of the minimum separation, and the median and 90 %
-quantile of the centroid error; with wind estimation on, the mean error of the agents' wind
-estimates at landing is not a run metric, so it is printed only where the log has it (not
-here). Nothing is asserted: this script reports what the tests cannot afford to run.
+quantile of the centroid error, and, with the wind estimated (``localization.estimate_wind``,
+the default), the median of the runs' ``wind_error_mps`` (RMS of |ŵ − mean wind| over the
+open-canopy agent-steps). Nothing is asserted: this script reports what the tests cannot afford
+to run.
 """
 
 from __future__ import annotations
@@ -101,7 +102,8 @@ def main(argv: list[str] | None = None) -> int:
     print(f"landing safety: {args.runs} runs per cell, seeds {args.first_seed}.."
           f"{args.first_seed + args.runs - 1}, extra {args.extra or 'none'}")  # fmt: skip
     head = (f"{'scenario':<18} {'condition':<9} {'coll':>4} {'runs':>5} {'95% ub':>7} "
-            f"{'near':>5} {'sep p5':>7} {'sep p50':>7} {'err p50':>7} {'err p90':>7} {'fail':>4}")
+            f"{'near':>5} {'sep p5':>7} {'sep p50':>7} {'err p50':>7} {'err p90':>7} {'wind':>5} "
+            f"{'fail':>4}")
     print(head)
     for name in args.scenarios:
         for cond in args.conditions:
@@ -113,10 +115,12 @@ def main(argv: list[str] | None = None) -> int:
             sep = np.array([m["min_separation_m"] for m in ok])
             err = np.array([m["centroid_error_m"] for m in ok], float)
             err = err[np.isfinite(err)]
+            wind = np.array([m["wind_error_mps"] for m in ok
+                             if m.get("wind_error_mps") is not None], float)  # fmt: skip
             print(f"{name:<18} {cond:<9} {coll:>4} {with_coll:>5} "
                   f"{upper_bound(with_coll, len(ok)):>7.3f} {near:>5} {q(sep, 0.05):>7.1f} "
                   f"{q(sep, 0.5):>7.1f} {q(err, 0.5):>7.2f} {q(err, 0.9):>7.2f} "
-                  f"{len(rows) - len(ok):>4}")  # fmt: skip
+                  f"{q(wind, 0.5):>5.2f} {len(rows) - len(ok):>4}")  # fmt: skip
     print(f"wall time {time.perf_counter() - started:.0f} s")
     return 0
 

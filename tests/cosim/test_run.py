@@ -124,18 +124,28 @@ def test_log_carries_cells_cones_and_the_avoidance_topic(quick_log):
 
     path, metrics = quick_log
     kinds: set[str] = set()
-    rows = []
+    rows, own_z = [], {}
     with path.open("rb") as f:
         for _, channel, message in make_reader(f).iter_messages(
-            topics=["/swarm/scene", "/chute_00/avoidance"]
+            topics=["/swarm/scene", "/chute_00/avoidance", "/chute_00/estimate_fused"]
         ):
             if channel.topic == "/swarm/scene":
                 kinds |= {
                     e.id.split("/")[-1] for e in SceneUpdate.FromString(message.data).entities
                 }
+            elif channel.topic == "/chute_00/avoidance":
+                rows.append((message.log_time, json.loads(message.data)))
             else:
-                rows.append(json.loads(message.data))
+                own_z[message.log_time] = json.loads(message.data)["z"]
     assert {"cell", "cone", "ellipse"} <= kinds
     assert len(rows) == metrics["steps"] + 1
-    assert all(r["z_min"] >= 0 or abs(r["z_min"]) < 1e-3 for r in rows)
+    # z_min lies in [0, z] (eq. 21, clamped), or is the own estimate z where that is below the
+    # ground (the estimate is not clamped; just before touchdown it can be)
+    for t, r in rows:
+        if t not in own_z:  # the first step: no estimate logged yet
+            assert r["z_min"] >= 0.0
+            continue
+        z = own_z[t]
+        assert min(0.0, z) - 1e-9 <= r["z_min"] <= max(z, 0.0) + 1e-9
+    rows = [r for _, r in rows]
     assert any(r["cell_area_m2"] > 0 for r in rows)
