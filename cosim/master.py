@@ -158,7 +158,7 @@ class Master:
                     emergency_before = avoid.emergency
                 view = StepView(self.k, self.t_ns, self.truth, previous, commands, wind, frame,
                                 links, encounters, events, beliefs, avoid, guided,
-                                self._safety(), getattr(self.plant, "last_wind", None))  # fmt: skip
+                                self._safety(), self.plant.last_wind)  # fmt: skip
                 for obs in self.observers:  # 7. observers
                     obs.observe(view)
         except PlantError as err:

@@ -62,21 +62,21 @@ def names(signal: type) -> tuple[str, ...]:
 
 
 @functools.cache
-def _integer_columns(signal: type) -> tuple[int, ...]:
+def _casts(signal: type) -> tuple[tuple[str, ...], tuple[tuple[int, type], ...]]:
+    """The field names of a flat signal and its (column, int | bool) casts, once per signal."""
     hints = typing.get_type_hints(signal)
-    return tuple(j for j, f in enumerate(fields(signal)) if hints[f.name] in (int, bool))
+    keys = names(signal)
+    return keys, tuple((j, hints[k]) for j, k in enumerate(keys) if hints[k] in (int, bool))
 
 
 def records(signal: type, rows: Any) -> list[dict[str, Any]]:
     """The messages of a flat ``signal``, one per row of ``rows`` (K, fields) in its field
     order: the items of a list field (integer and boolean fields as such)."""
-    keys = names(signal)
-    ints = _integer_columns(signal)
-    bools = {j for j in ints if typing.get_type_hints(signal)[keys[j]] is bool}
+    keys, casts = _casts(signal)
     out = []
     for row in np.asarray(rows, float).reshape(-1, len(keys)).tolist():
-        for j in ints:
-            row[j] = bool(row[j]) if j in bools else int(row[j])
+        for j, cast in casts:
+            row[j] = cast(row[j])
         out.append(dict(zip(keys, row, strict=True)))
     return out
 

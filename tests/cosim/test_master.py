@@ -13,6 +13,7 @@ class FakePlant:
 
     kind = "linear"
     builtin = True
+    last_wind = None  # no wind outputs
 
     def __init__(self, scenario, release, run_index, calls):
         self.calls = calls
