@@ -25,6 +25,18 @@ For every agent i with the canopy open:
 A collapsed cell with nobody close holds the agent still horizontally (the cell is the point
 p_i). Agents not yet open, or landed, get zero commands.
 
+Escape from a landed canopy's keep-out (``escape_landed``, not in the report; issue 13). The
+wind can carry an agent inside the keep-out of a landed canopy (``Cell.inside``) long before
+the bodies overlap. Its cell then only lets it move away from that canopy, and inside the
+keep-outs of several (a ring of landed canopies round the target) it shrinks to nothing: the
+agent holds still while the gusts random-walk it onto one of them. So an agent inside a
+keep-out, with no body overlapping (``near`` takes precedence), escapes like the emergency: its
+goal is ``goal_clip_m`` away along the sum of the unit vectors from those canopies weighted by
+how deep it is inside each (the deepest when they cancel exactly; never the heading rule), and
+its cell is rebuilt without the uncertainty margins. Every emergency cell keeps the wind's
+one-step push w_s, for peers and landed canopies alike (a cell rebuilt without it let two
+escaping agents be carried into each other).
+
 Wind (not in the report; issue 13). With the agents' estimates ŵ of the mean wind
 (``localization.estimate_wind``), the low level aims where the wind carries the agent onto C
 by the end of the step: the linear law (7) commands ``k_p (C − p) − ŵ``, the unicycle law (10)
@@ -93,6 +105,9 @@ class AvoidanceConfig(ModelNames):
     k_v: float = 1.0
     brake_altitude_m: float = 100.0
     emergency: bool = True
+    #: an agent inside a landed canopy's keep-out (the wind carried it in) escapes out of it,
+    #: like the emergency rule (module docstring)
+    escape_landed: bool = True
     goal_clip_m: float = 1000.0
     centroid: str = "weighted"  # "weighted" (eq. 8) | "goal" | "closest" (module docstring)
     #: the onboard model (command bounds, sink rates; its body, κ and landed rule are the
@@ -200,11 +215,21 @@ class Avoidance:
             cell = all_cells[i]
             p = own[i, :2]
             goal = used[i]
-            if cell.near and cfg.emergency:
+            escape = cfg.escape_landed and bool(cell.inside) and not cell.near
+            close = cell.near if not escape else cell.inside
+            if close and cfg.emergency:
                 beliefs_i = mean[i]
-                away = np.sum(p - mean[i, cell.near, :2], axis=0)
+                if escape:  # out of the keep-outs, the deepest first
+                    v = p - mean[i, close, :2]
+                    v = v / np.maximum(np.linalg.norm(v, axis=1, keepdims=True), 1e-9)
+                    depth = np.asarray(cell.inside_depth)
+                    away = np.sum(depth[:, None] * v, axis=0)
+                    if float(np.linalg.norm(away)) < 1e-6 * float(depth.max()):
+                        away = v[int(np.argmax(depth))]  # opposite ones cancel: the deepest
+                else:
+                    away = np.sum(p - mean[i, close, :2], axis=0)
                 norm = float(np.linalg.norm(away))
-                if norm < 0.5 * cfg.cell.body_radius_m:
+                if not escape and norm < 0.5 * cfg.cell.body_radius_m:
                     # right above (or below) them: "away" is rounding noise and would flip from
                     # step to step; escape along the heading (unicycle) or toward the goal, and
                     # take the agents under it as lying just behind that direction
@@ -213,7 +238,7 @@ class Avoidance:
                     beliefs_i = mean[i].copy()
                     under = [
                         j
-                        for j in cell.near
+                        for j in close
                         if np.linalg.norm(p - mean[i, j, :2]) < 0.5 * cfg.cell.body_radius_m
                     ]
                     beliefs_i[under, :2] = p - 0.5 * cfg.cell.body_radius_m * away
@@ -221,7 +246,8 @@ class Avoidance:
                 emergency[i] = True
                 exact = np.zeros_like(cov[i])
                 cell = agent_cell(i, beliefs_i, exact, known[i],
-                                  replace(cfg.cell, kappa=0.0, wind_push_m=0.0))
+                                  replace(cfg.cell, kappa=0.0,
+                                          landed_push_m=cfg.cell.wind_push_m))
                 all_cells[i] = cell
             d = goal - p
             dist = float(np.linalg.norm(d))

@@ -43,10 +43,11 @@ Every agent i with the canopy open, on its own beliefs:
    w = w_max exp(-|c_i - target| / L) (``postural_schedule = "distance"``); the original's
    logistic in the time since opening, w = 2 w_max (1 / (1 + exp(-r t)) - 0.5), is
    ``postural_schedule = "time"``;
-5. the goal is pushed out of the discs of radius ``landed_clearance_m`` + ``wind_push_m``
+5. the goal is pushed out of the discs of radius ``landed_clearance_m`` + ``landed_push_m``
    round the agents believed landed (:func:`keep_clear`): a goal on a landed canopy cannot be
    reached, and one on the edge of the avoidance's keep-out (which grows by the wind's push
-   over a step, κ σ_w dt; not in the report) would park the agent where a gust carries it in.
+   over the agent's response time, the cells' ``landed_push_m``; not in the report) would
+   park the agent where a gust carries it in.
 
 Differences from the original MATLAB code (reference notes §2.8, bugs 9 and 10), on purpose:
 
@@ -281,8 +282,9 @@ class GuidanceConfig:
     ik_tolerance_m: float = 1e-6
     ik_max_iterations: int = 50
     landed_clearance_m: float = 15.0  # goals are kept this far from agents believed landed
-    #: κ σ_w dt, the wind's push over a step (the cells' w_s), added to landed_clearance_m
-    wind_push_m: float = 0.0
+    #: the wind's push over the agent's response time (the cells' landed_push_m, from
+    #: OnboardModel.landed_push_m), added to landed_clearance_m
+    landed_push_m: float = 0.0
     ik_share: str = "time-to-ground"  # "time-to-ground" | "uniform": who corrects the centroid
     #: the onboard model: the open sink rate (time to the ground), the landed rule and κ (who
     #: is fixed in the IK: believed at or below landed_altitude_m + κ σ_z)
@@ -312,7 +314,7 @@ class GuidanceConfig:
             "postural_weight",
             "postural_rate_per_s",
             "landed_clearance_m",
-            "wind_push_m",
+            "landed_push_m",
         ):
             if not getattr(self, name) >= 0:  # also NaN
                 raise ValueError(f"{name} must be >= 0")
@@ -424,9 +426,9 @@ class Guidance:
         sink = np.broadcast_to(
             cfg.model.sink_open_mps if sink_mps is None else np.asarray(sink_mps, float), (n,)
         )
-        # the goal stays clear of the landed canopies by the wind's push over a step too, so
-        # that an agent holding its goal is not parked on the avoidance's keep-out boundary
-        clearance = cfg.landed_clearance_m + cfg.wind_push_m
+        # the goal stays clear of the landed canopies by the wind's push too, so that an agent
+        # holding its goal is not parked on the avoidance's keep-out boundary
+        clearance = cfg.landed_clearance_m + cfg.landed_push_m
         for i in np.flatnonzero(guided):
             self._opened_s.setdefault(int(i), t_s)
             seen = np.flatnonzero(known[i] | self._landed[i])

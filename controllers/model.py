@@ -88,7 +88,8 @@ class OnboardModel:
     sink_min_mps: the sink rate at full brake; v_max_mps, omega_max_radps: command bounds;
     v_min_mps: the lowest forward speed the plant flies (0: it can stop); response_s: time
     constant of the commands (0: applied at once); noise_fraction: actuator noise σ as a
-    fraction of each command bound; wind_sigma_mps: the wind's σ per axis; body_radius_m,
+    fraction of each command bound; wind_sigma_mps: the wind's σ per axis; wind_tau_s: its
+    correlation time (0: white from step to step, as the plants draw it); body_radius_m,
     body_height_m: the body (δ, δ_z); kappa: coverage factor κ of the margins;
     landed_altitude_m: the landed rule; drag: the vertical drag model of the filters.
     """
@@ -102,6 +103,7 @@ class OnboardModel:
     response_s: float = 0.0
     noise_fraction: float = 0.1 / 3.0  # report: 10 % of the bound at coverage 3
     wind_sigma_mps: float = 1.0
+    wind_tau_s: float = 0.0
     body_radius_m: float = 5.0
     body_height_m: float = 10.0
     kappa: float = 3.0
@@ -136,6 +138,39 @@ class OnboardModel:
     def brake_max_mps(self) -> float:
         """The largest useful brake command: the sink rate falls to sink_min_mps."""
         return self.sink_open_mps - self.sink_min_mps
+
+    def wind_drift_m(self, steps: int, dt: float) -> float:
+        """κ times the σ (per axis) of the displacement the wind's turbulence causes over
+        ``steps`` steps of ``dt`` s, as the plants draw it: constant over a step, a first-order
+        Gauss–Markov sequence between steps (ρ = exp(−dt/τ); white for τ = 0), so
+
+            Var = σ² dt² (n + 2 Σ_{m=1}^{n−1} (n − m) ρ^m),
+
+        κ σ dt √n for white wind, κ σ dt n for a frozen gust (τ → ∞). One step gives the push
+        w_s = κ σ dt of the cells."""
+        n = int(steps)
+        if n < 0:
+            raise ValueError(f"steps must be >= 0, not {steps}")
+        if n == 0:
+            return 0.0
+        rho = math.exp(-dt / self.wind_tau_s) if self.wind_tau_s > 0 else 0.0
+        lags = np.arange(1, n)
+        var = n + 2.0 * float(np.sum((n - lags) * rho ** lags))
+        return self.kappa * self.wind_sigma_mps * dt * math.sqrt(var)
+
+    def response_steps(self, dt: float) -> int:
+        """Steps before the agent can fly against a push from any direction: one for the
+        linear kind (any velocity, at once); for a unicycle, which flies forward only, one more
+        per step of the worst turn, ⌈π / (ω_max dt)⌉ (facing away, it turns round first)."""
+        if self.kind == "linear":
+            return 1
+        return 1 + math.ceil(math.pi / (self.omega_max_radps * dt) - 1e-9)
+
+    def landed_push_m(self, dt: float) -> float:
+        """The wind's push a landed canopy is kept clear by: the drift over
+        :meth:`response_steps` (a landed canopy does not move, so the agent, not the pair, must
+        get away from it; 6 steps of turning at ω_max = π/6 rad/s and dt = 1 s: √7 w_s)."""
+        return self.wind_drift_m(self.response_steps(dt), dt)
 
 
 def of_kind(model: OnboardModel | None, kind: str, owner: str) -> OnboardModel:

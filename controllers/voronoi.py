@@ -109,6 +109,15 @@ Ambiguities of the report, and differences from the original code
   (that shift, for a neighbour that may move toward i, kept an arriving agent about
   2 (s_i + δ̃_i) ≈ 36 m from a landed one, beyond where the guidance wanted it). Safe by the same
   argument: the landed body lies within κσ_j of its belief and i's next position is in the cell.
+  With wind, the keep-out counts the push over the agent's response time, ``landed_push_m``
+  (``OnboardModel.landed_push_m``), instead of the one-step w_s: a landed canopy does not move,
+  so it is the agent alone that must get away from it, and a unicycle facing the wrong way
+  first turns round (π / ω_max, 6 s at the report's π/6 rad/s) while the gusts carry it; at
+  σ_w = 3 m/s that is κ σ_w √7 = 23.8 m instead of 9 m (issue 13: with the one-step push, 10
+  of 100 runs of the paper's windy case had a collision, every one onto a landed canopy). An
+  agent already inside a keep-out (its half-plane is then moved to pass ε/2 beside p_i, so the
+  cell only lets it move away) is listed in ``Cell.inside`` with its depth, for the escape of
+  :mod:`controllers.avoidance`.
 * A collapsed cell is ``None`` (the original kept a 62-gon of radius ε). The disc is a regular
   ``circle_points``-gon (the original: 62 vertices). Half-plane clipping replaces
   ``voronoiPolyhedrons`` in a bounding box plus convex hull; the one-neighbour case needs no
@@ -119,7 +128,7 @@ from __future__ import annotations
 
 import math
 import operator
-from dataclasses import dataclass, fields
+from dataclasses import dataclass, field, fields
 from typing import Any
 
 import numpy as np
@@ -156,20 +165,28 @@ class CellConfig:
     #: w_s = κ σ_w dt: how far the wind can push the agent over one step, per axis, at κ
     #: (0: the report's cells, which count no disturbance)
     wind_push_m: float = 0.0
+    #: the push a landed canopy is kept clear by: the drift before the agent can fly away from
+    #: it (OnboardModel.landed_push_m: √7 w_s for a unicycle turning at π/6 rad/s, w_s for the
+    #: linear kind); None: w_s
+    landed_push_m: float | None = None
 
     @classmethod
     def of(cls, model: OnboardModel, dt: float, **rest: Any) -> CellConfig:
         """The cell of an agent flying ``model`` with a step of ``dt`` s: its body, κ and
-        landed rule, the one-step reaches s = v_max dt and s_z = sink_open dt, and the wind's
-        push over a step w_s = κ σ_w dt (σ_w: the wind the model believes in); ``rest``: the
-        other fields (ranges, ε, ...)."""
-        rest.setdefault("wind_push_m", model.kappa * model.wind_sigma_mps * dt)
+        landed rule, the one-step reaches s = v_max dt and s_z = sink_open dt, the wind's
+        push over a step w_s = κ σ_w dt (σ_w: the wind the model believes in) and over the
+        agent's response time for the landed keep-out; ``rest``: the other fields (ranges,
+        ε, ...)."""
+        rest.setdefault("wind_push_m", model.wind_drift_m(1, dt))
+        rest.setdefault("landed_push_m", model.landed_push_m(dt))
         return cls(body_radius_m=model.body_radius_m, body_height_m=model.body_height_m,
                    kappa=model.kappa, landed_altitude_m=model.landed_altitude_m,
                    reach_m=model.v_max_mps * dt, vertical_reach_m=model.sink_open_mps * dt,
                    **rest)  # fmt: skip
 
     def __post_init__(self) -> None:
+        if self.landed_push_m is None:
+            object.__setattr__(self, "landed_push_m", self.wind_push_m)
         for f in fields(self):
             value = getattr(self, f.name)
             if f.name == "landed_obstacles":
@@ -194,6 +211,7 @@ class CellConfig:
             "vertical_reach_m",
             "landed_altitude_m",
             "wind_push_m",
+            "landed_push_m",
         ):
             if getattr(self, name) < 0:
                 raise ValueError(f"{name} must be >= 0, not {getattr(self, name)}")
@@ -229,6 +247,10 @@ class Cell:
     sensing_radius: float  # R̃_s (m), eq. 17
     generators: np.ndarray  # (K, 2) p̂_j (m), eqs 14–16
     inflated_radius: float  # δ̃_i (m), eq. 13
+    #: landed agents of Ñ_i whose keep-out i is inside (the wind carried it in): their
+    #: half-planes pass through p_i
+    inside: list[int] = field(default_factory=list)
+    inside_depth: list[float] = field(default_factory=list)  # how deep, m, per ``inside``
 
     @property
     def collapsed(self) -> bool:
@@ -350,9 +372,12 @@ def _cell_from_candidates(
     # (3, 19) the disc clipped by the half-planes n·(q − p_i) ≤ ‖p_i − p̂_j‖ / 2, n = −u; a
     # landed agent is an obstacle, not a peer: the half-plane is tangent to its inflated body
     offset = gen_dist / 2.0
+    inside = np.zeros(len(idx), bool)
     if cfg.landed_obstacles and len(idx):
         landed = believed_landed(p_j[:, 2], cov_j, cfg.landed_altitude_m, kappa)
-        body = np.maximum(d_tilde - delta_i - cfg.body_radius_m, 0.5 * np.minimum(d_tilde, eps))
+        gap = d_tilde - delta_i - cfg.body_radius_m - (cfg.landed_push_m - push)
+        body = np.maximum(gap, 0.5 * np.minimum(d_tilde, eps))
+        inside = keep & landed & (gap < 0.0)
         offset = np.where(landed, body, offset)
         generators = np.where(landed[:, None], p_i[:2] - 2.0 * offset[:, None] * u, generators)
     polygon = None
@@ -370,6 +395,8 @@ def _cell_from_candidates(
         z_min=z_min,
         neighbours=idx[keep].tolist(),
         near=idx[near].tolist(),
+        inside=idx[inside].tolist(),
+        inside_depth=(-gap[inside]).tolist() if inside.any() else [],
         sensing_radius=r_s,
         generators=generators[keep],
         inflated_radius=delta_i,

@@ -11,8 +11,8 @@ believes about its parachute. It is built once per run and handed to every block
 - a third-party FMU: what ``[onboard]`` declares; with ``onboard.identify = true``, what a probe
   instance of the FMU shows (:mod:`cosim.plant.identify`); otherwise the report's values, with a
   warning that says so;
-- every run: the wind σ of ``[wind]`` (unless ``onboard.wind_sigma_mps`` says otherwise), the
-  body size and κ of ``[avoidance]``.
+- every run: the wind σ and correlation time of ``[wind]`` (unless ``onboard.wind_sigma_mps``
+  / ``onboard.wind_tau_s`` say otherwise), the body size and κ of ``[avoidance]``.
 
 A value declared in ``[onboard]`` wins; where it differs by more than 10 % from the plant's own
 (the FMU's parameters, or the probe), a warning names both, unless ``onboard.mismatch =
@@ -54,7 +54,7 @@ MISMATCH = 0.10
 
 #: the OnboardModel fields that [onboard] may declare
 DECLARABLE = ("sink_open_mps", "sink_min_mps", "v_max_mps", "omega_max_radps", "v_min_mps",
-              "response_s", "noise_fraction", "wind_sigma_mps")  # fmt: skip
+              "response_s", "noise_fraction", "wind_sigma_mps", "wind_tau_s")  # fmt: skip
 
 
 @dataclass
@@ -154,6 +154,9 @@ def onboard_model(scenario: Scenario, kind: str, parameters: Mapping[str, float]
     if "wind_sigma_mps" not in values:
         values["wind_sigma_mps"] = scenario.wind.sigma_mps
         source["wind_sigma_mps"] = "[wind]"
+    if "wind_tau_s" not in values:
+        values["wind_tau_s"] = scenario.wind.tau_s
+        source["wind_tau_s"] = "[wind]"
     a = scenario.avoidance
     values.update(body_radius_m=a.body_radius_m, body_height_m=a.body_height_m, kappa=a.kappa)
     source.update(body_radius_m="[avoidance]", body_height_m="[avoidance]", kappa="[avoidance]")
@@ -298,16 +301,17 @@ def build_blocks(scenario: Scenario, model: OnboardModel, truth: np.ndarray,
         h0 = truth[:, HEADING] + s.sensors.compass.sigma_rad * rng.standard_normal(n)
         out.localization = Localization(cfg, x0, h0)
     margin = s.avoidance.enabled and s.avoidance.wind_margin
-    push = model.kappa * model.wind_sigma_mps * dt if margin else 0.0  # the push over a step
+    push = model.wind_drift_m(1, dt) if margin else 0.0  # the wind's push over a step
+    landed_push = model.landed_push_m(dt) if margin else 0.0  # ... before it can fly away
     if mode != "none":
         out.guidance = Guidance(config_of(GuidanceConfig, s.guidance, target_xy=target, dt=dt,
-                                          model=model, wind_push_m=push))  # fmt: skip
+                                          model=model, landed_push_m=landed_push))  # fmt: skip
     if s.avoidance.enabled and mode != "none":
         cell = CellConfig.of(model, dt, comm_range_m=s.sensors.relative.range_m,
                              vertical_range_m=s.sensors.relative.vertical_range_m,
                              epsilon=s.avoidance.epsilon_m,
                              landed_obstacles=s.avoidance.landed_obstacles,
-                             wind_push_m=push)  # fmt: skip
+                             wind_push_m=push, landed_push_m=landed_push)  # fmt: skip
         out.avoidance = Avoidance(config_of(AvoidanceConfig, s.lowlevel, s.avoidance, kind=kind,
                                             cell=cell, dt=dt, model=model))  # fmt: skip
     return out

@@ -294,7 +294,12 @@ class AvoidanceSection(_Section):
     )
     wind_margin: bool = Field(
         True, description="the cells keep κ σ_w dt more room, for the wind's push over a step "
-        "(σ_w: the onboard model's wind); false: the report's cells"
+        "(σ_w: the onboard model's wind), and landed canopies the push over the agent's "
+        "response time; false: the report's cells"
+    )
+    escape_landed: bool = Field(
+        True, description="an agent the wind carried inside a landed canopy's keep-out flies "
+        "out of it, like the emergency rule (needs landed_obstacles); false: it holds its cell"
     )
     body_radius_m: Positive = Field(_REPORT.body_radius_m,
                                     description="horizontal radius δ of a parachute")
@@ -403,6 +408,10 @@ class OnboardSection(_Section):
     )
     wind_sigma_mps: NonNegative | None = Field(
         None, description="the wind σ the onboard software assumes (default [wind] sigma_mps)"
+    )
+    wind_tau_s: NonNegative | None = Field(
+        None, description="the wind correlation time the onboard software assumes (default "
+        "[wind] tau_s)"
     )
 
 

@@ -242,3 +242,104 @@ def test_a_unicycle_facing_downwind_keeps_more_room():
                                                      Beliefs.exact(pos)))  # fmt: skip
     assert radius["into"] == pytest.approx(still.cells[0].inflated_radius)
     assert radius["away"] == pytest.approx(still.cells[0].inflated_radius + 3.0)
+
+
+# ---------------------------------------------------------------------------------------------
+# the drift before the agent can respond, and the escape from a landed canopy's keep-out
+
+
+@pytest.mark.parametrize("tau", [0.0, 0.7, 3.0, 20.0])
+def test_the_drift_over_n_steps_is_that_of_the_plants_wind(tau):
+    """OnboardModel.wind_drift_m against a simulation of the plants' turbulence (chute.c:
+    one draw held over each step, first-order Gauss–Markov from step to step, stationary
+    start): κ × the σ of the summed displacement, per axis."""
+    model = OnboardModel(wind_sigma_mps=3.0, wind_tau_s=tau, kappa=3.0)
+    dt, n, runs = 1.0, 7, 200_000
+    rho = math.exp(-dt / tau) if tau > 0 else 0.0
+    rng = np.random.default_rng(13)
+    w = 3.0 * rng.standard_normal(runs)
+    total = np.zeros(runs)
+    for _ in range(n):
+        total += w * dt
+        w = rho * w + 3.0 * math.sqrt(1 - rho * rho) * rng.standard_normal(runs)
+    assert model.wind_drift_m(n, dt) == pytest.approx(3.0 * total.std(), rel=0.01)
+
+
+def test_the_drift_limits_and_the_response_time():
+    """White wind: κσ dt √n; a frozen gust: κσ dt n; one step: the cells' push w_s. A linear
+    agent answers a push at the next step, a unicycle after its worst turn (π / ω_max)."""
+    white = OnboardModel(wind_sigma_mps=3.0)
+    assert white.wind_drift_m(0, 1.0) == 0.0
+    assert white.wind_drift_m(1, 0.5) == pytest.approx(3.0 * 3.0 * 0.5)
+    assert white.wind_drift_m(9, 1.0) == pytest.approx(9.0 * 3.0)
+    frozen = OnboardModel(wind_sigma_mps=3.0, wind_tau_s=1e12)
+    assert frozen.wind_drift_m(9, 1.0) == pytest.approx(9.0 * 9.0, rel=1e-6)
+    assert OnboardModel(kind="linear").response_steps(1.0) == 1
+    assert white.response_steps(1.0) == 1 + 6  # π / (π/6) s of turning at dt = 1 s
+    assert white.response_steps(0.5) == 1 + 12
+    assert white.landed_push_m(1.0) == pytest.approx(9.0 * math.sqrt(7.0))
+    assert OnboardModel(kind="linear", wind_sigma_mps=3.0).landed_push_m(1.0) == 9.0
+    with pytest.raises(ValueError, match="steps"):
+        white.wind_drift_m(-1, 1.0)
+
+
+def test_a_landed_canopy_is_kept_clear_by_the_push_over_the_response_time():
+    """The landed keep-out counts landed_push_m instead of the one-step w_s (CellConfig.of
+    takes it from the model); an agent the wind carried inside is told so, with its depth."""
+    from shapely.geometry import Point
+
+    from controllers.voronoi import agent_cell
+
+    model = OnboardModel(wind_sigma_mps=3.0)
+    cfg = CellConfig.of(model, 1.0, landed_obstacles=True)
+    assert cfg.wind_push_m == pytest.approx(9.0)
+    assert cfg.landed_push_m == pytest.approx(model.landed_push_m(1.0))
+    assert CellConfig(wind_push_m=4.0).landed_push_m == 4.0  # None: w_s
+    keep_out = cfg.body_radius_m + cfg.landed_push_m + cfg.body_radius_m  # exact beliefs
+    for d in (keep_out + 5.0, keep_out - 5.0):
+        b = Beliefs.exact(np.array([[d, 0.0, 20.0], [0.0, 0.0, 0.0]]), 1e-9)
+        cell = agent_cell(0, b.mean[0], b.cov[0], b.known[0], cfg)
+        gap = cell.polygon.distance(Point(0.0, 0.0))
+        if d > keep_out:
+            assert gap == pytest.approx(keep_out, abs=1e-3) and cell.inside == []
+        else:  # inside: the half-plane passes (ε/2) beside the agent, it may only move away
+            assert gap == pytest.approx(d, abs=0.01)
+            assert cell.inside == [1] and cell.inside_depth == pytest.approx([5.0], abs=1e-3)
+
+
+def _escape_step(escape: bool, landed_xy: np.ndarray, heading: float = 0.0):
+    model = OnboardModel(wind_sigma_mps=3.0)
+    cfg = AvoidanceConfig(kind="unicycle", cell=CellConfig.of(model, 1.0, landed_obstacles=True),
+                          model=model, brake_altitude_m=0.0, escape_landed=escape)
+    pos = np.vstack([[0.0, 0.0, 30.0], np.column_stack([landed_xy, np.zeros(len(landed_xy))])])
+    n = len(pos)
+    goals = np.zeros((n, 2))
+    phase = np.array([2] + [3] * (n - 1))
+    heading = np.full(n, heading)
+    return Avoidance(cfg).step(0.0, AvoidanceInputs(goals, heading, phase,
+                                                    Beliefs.exact(pos, 1e-6)))  # fmt: skip
+
+
+def test_an_agent_inside_a_landed_keep_out_escapes_away_from_the_deepest():
+    """Inside the keep-outs of two landed canopies on either side (bodies apart: not the
+    emergency's overlap), the agent escapes away from the one it is deepest inside, and its
+    escape cell keeps the wind's push; with escape_landed off it holds its (clamped) cell."""
+    landed = np.array([[-20.0, 0.0], [30.0, 0.0]])  # 20 m and 30 m away, keep-out ≈ 33.8 m
+    out = _escape_step(True, landed)
+    assert out.emergency[0]
+    direction = (out.goals[0] - 0.0) / np.linalg.norm(out.goals[0])
+    assert direction @ np.array([1.0, 0.0]) > 0.99  # away from the nearer (deeper) one
+    cfg = CellConfig.of(OnboardModel(wind_sigma_mps=3.0), 1.0)
+    assert out.cells[0].inflated_radius == pytest.approx(cfg.body_radius_m + cfg.wind_push_m,
+                                                         abs=1e-3)  # fmt: skip
+    held = _escape_step(False, landed)
+    assert not held.emergency[0] and np.allclose(held.goals[0], 0.0)
+
+
+def test_opposite_keep_outs_of_equal_depth_send_the_agent_out_of_the_deepest_anyway():
+    """Right between two landed canopies at the same depth the weighted direction cancels; the
+    escape still picks one side (never the heading's "right above" rule of the emergency)."""
+    out = _escape_step(True, np.array([[-20.0, 0.0], [20.0, 0.0]]), heading=math.pi / 2)
+    assert out.emergency[0]
+    direction = out.goals[0] / np.linalg.norm(out.goals[0])
+    assert abs(direction[0]) > 0.99  # along the line between them, not along the heading

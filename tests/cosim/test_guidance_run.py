@@ -111,14 +111,19 @@ def test_table_check_flags_each_target() -> None:
                                             ("paper_unicycle_13", 1)])  # fmt: skip
 def test_paper_scenarios_land_the_centroid_with_the_whole_chain(name: str, seed: int) -> None:
     """Noise on (report levels), localization, IK guidance, avoidance: every agent lands, no
-    collision, the centroid within a few metres of the target (measured 0.6-4 m over 16 runs).
-    Here 0.64 m, 3.94 m, 3.59 m and an RMS of 37-42 m; the bounds, 8 m (twice the largest
-    distance measured) and 60 m (the report's RMS for N = 13 is 47-58 m), are a regression
-    check on three fixed seeds, no distribution over seeds is claimed."""
+    collision, the centroid near the target. Measured with the wind margins of issue 13 (the
+    landed keep-out counts the gusts over a unicycle's turn, and an agent carried inside it
+    escapes), seeds 1-12: linear centroid median 3.4 m, largest 6.8 m, RMS 37-44 m; unicycle
+    median 5.6 m, largest 17.2 m, RMS 49-62 m (the landing spots are kept further apart; seed
+    1: 10.3 m, against 1.0 m with the report's still-air cells). The bounds, about 1.2-1.5
+    times the largest measured (linear 8 m and 60 m, unicycle 25 m and 75 m; the report's RMS
+    for N = 13 is 47-58 m), are a regression check on three fixed seeds, no distribution over
+    seeds is claimed."""
     sc = load_scenario(ROOT / "scenarios" / f"{name}.toml", ["record.enabled=false",
                                                               f"run.seed={seed}"])  # fmt: skip
     m = Master(sc, []).run().metrics
     assert m["landed"] == m["agents"]
     assert m["collisions"] == 0
-    assert m["centroid_error_m"] < 8.0
-    assert m["rms_to_target_m"] < 60.0
+    unicycle = "unicycle" in name
+    assert m["centroid_error_m"] < (25.0 if unicycle else 8.0)
+    assert m["rms_to_target_m"] < (75.0 if unicycle else 60.0)

@@ -103,6 +103,24 @@ def test_kappa_reaches_the_cells_the_landed_rule_and_the_ellipses(tmp_path, monk
     assert seen == {"landed": {2.0}, "ellipses": {2.0}}
 
 
+def test_the_wind_s_pushes_come_from_the_model_to_the_cells_and_the_guidance() -> None:
+    """The one-step push and the landed keep-out's push over the response time: from the
+    onboard model's wind (σ and τ of [wind], or [onboard]), the same in the cells and in the
+    guidance's landed clearance; none with avoidance.wind_margin = false."""
+    _, b = _blocks("wind.sigma_mps=3.0", "wind.tau_s=2.0")
+    m = b.model
+    assert (m.wind_sigma_mps, m.wind_tau_s) == (3.0, 2.0)
+    cell = b.avoidance.cfg.cell
+    assert cell.wind_push_m == pytest.approx(m.kappa * 3.0 * 1.0)
+    assert cell.landed_push_m == pytest.approx(m.landed_push_m(1.0))
+    assert cell.landed_push_m > cell.wind_push_m * math.sqrt(7.0)  # a correlated gust drifts on
+    assert b.guidance.cfg.landed_push_m == cell.landed_push_m
+    _, b = _blocks("wind.sigma_mps=3.0", "onboard.wind_tau_s=0.0")
+    assert b.avoidance.cfg.cell.landed_push_m == pytest.approx(9.0 * math.sqrt(7.0))
+    _, b = _blocks("wind.sigma_mps=3.0", "avoidance.wind_margin=false")
+    assert b.avoidance.cfg.cell.landed_push_m == 0.0 == b.guidance.cfg.landed_push_m
+
+
 def test_no_plant_constant_is_written_outside_the_onboard_model() -> None:
     """The sink rates (4.87, 4.871, 1.218, 1.22) and κ's 3 appear in no product module but the
     onboard model's defaults (controllers/model.py)."""
