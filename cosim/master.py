@@ -23,6 +23,7 @@ import numpy as np
 
 from controllers.signals import LocalizationInputs
 
+from .log.scene import agent_name
 from .onboard import ModelReport, build_blocks, model_for
 from .plant.adapter import NS, Plant, place_release
 from .plant.contract import HEADING, LANDED, PHASE, POS
@@ -154,7 +155,8 @@ class Master:
                 events = self._event_log(self.t_ns, phase_before)
                 if avoid is not None:
                     for i in np.flatnonzero(avoid.emergency & ~emergency_before):
-                        events.append(("WARNING", f"chute_{i:02d}: emergency", int(i)))
+                        events.append(("WARNING", f"{agent_name(int(i), self.n)}: emergency",
+                                       int(i)))  # fmt: skip
                     emergency_before = avoid.emergency
                 view = StepView(self.k, self.t_ns, self.truth, previous, commands, wind, frame,
                                 links, encounters, events, beliefs, avoid, guided,

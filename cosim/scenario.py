@@ -411,6 +411,8 @@ MOVED = {("lowlevel", k): f"onboard.{k}" for k in ("sink_open_mps", "sink_min_mp
                                                     "omega_max_radps")}  # fmt: skip
 
 
+SceneLayer = Literal["canopies", "labels", "trails", "links", "cells", "cones", "ellipses",
+                     "guidance"]
 TopicGroup = Literal[
     "truth",
     "commands",
@@ -433,6 +435,13 @@ class RecordSection(_Section):
     ]  # fmt: skip
     decimation: Annotated[int, Field(ge=1)] = Field(1, description="record every k-th step")
     trail_s: NonNegative = Field(60.0, description="length of the trails in the 3D scene")
+    plot_series: Annotated[int, Field(ge=1)] = Field(
+        16, description="per-agent series in a plot of the layout at most; a larger swarm is "
+        "plotted as its min / mean / max")
+    scene_decimation: dict[SceneLayer, Annotated[int, Field(ge=1)]] = Field(
+        default_factory=dict,
+        description="scene layer -> k: write that layer of the 3D scene every k-th recorded "
+        "step (canopies, labels, trails, links, cells, cones, ellipses, guidance; default 1)")
     writer: Literal["process", "inline"] = Field(
         "process",
         description='"process" records in a child process (the run uses a second core); '

@@ -46,7 +46,6 @@ import json
 import math
 import os
 from collections.abc import Mapping, Sequence
-from importlib import resources
 from pathlib import Path
 from types import TracebackType
 from typing import Any
@@ -59,8 +58,6 @@ from google.protobuf.message import Message as ProtoMessage
 from mcap.writer import CompressionType
 from mcap_protobuf.schema import build_file_descriptor_set
 from numpy.typing import ArrayLike
-
-from cosim.log.scene import agent_name
 
 __all__ = [
     "DEFAULT_CHUNK_SIZE",
@@ -81,7 +78,6 @@ PARTIAL_SUFFIX = ".partial"
 #: name of the metadata record the recorder adds when it closes
 RECORDING_METADATA = "cosim.log.recording"
 _MAX_TIME_NS = 2**64 - 1
-_TEMPLATE_AGENT = "/chute_00/"
 #: bytes of an MCAP Message record besides its data (opcode, length, channel id, sequence, times)
 _MESSAGE_RECORD_BYTES = 1 + 8 + 2 + 4 + 8 + 8
 #: bytes of a Schema or Channel record besides its name, encoding and data fields (a bound)
@@ -854,55 +850,4 @@ def _non_finite_value(value: Any, path: str) -> str | None:
 
 # ---------------------------------------------------------------------- Foxglove layout
 
-
-def layout_path(log_path: str | os.PathLike[str]) -> Path:
-    """Layout file that goes with a log: ``logs/drop-7.mcap`` -> ``logs/drop-7.layout.json``."""
-    log = Path(log_path)
-    return log.with_name(log.stem + ".layout.json")
-
-
-def write_layout(log_path: str | os.PathLike[str], n_agents: int | None = None) -> Path:
-    """Write the shipped Foxglove layout next to a log, as ``<log stem>.layout.json``.
-
-    Parameters
-    ----------
-    log_path : str or Path
-        The MCAP log (need not exist yet).
-    n_agents : int, optional
-        When given, every plot series on a ``/chute_00/...`` path is repeated for ``chute_01``
-        .. ``chute_{n-1}``; otherwise the layout plots agent 0 only.
-
-    Returns
-    -------
-    Path
-        The layout file (written to a temporary name, then renamed).
-    """
-    text = resources.files("cosim").joinpath("data/foxglove_layout.json").read_text("utf-8")
-    layout = json.loads(text)
-    if n_agents is not None:
-        if n_agents < 1:
-            raise ValueError(f"n_agents must be >= 1, got {n_agents}")
-        for panel_id, config in layout["configById"].items():
-            if panel_id.startswith("Plot!"):
-                config["paths"] = [
-                    _series_for_agent(series, i)
-                    for series in config["paths"]
-                    for i in (range(n_agents) if _TEMPLATE_AGENT in series["value"] else [0])
-                ]
-    out = layout_path(log_path)
-    out.parent.mkdir(parents=True, exist_ok=True)
-    tmp = out.with_name(out.name + PARTIAL_SUFFIX)
-    tmp.write_text(json.dumps(layout, indent=2) + "\n", encoding="utf-8")
-    os.replace(tmp, out)
-    return out
-
-
-def _series_for_agent(series: dict[str, Any], i: int) -> dict[str, Any]:
-    if i == 0:
-        return series
-    name = agent_name(i)
-    new = dict(series, value=series["value"].replace(_TEMPLATE_AGENT, f"/{name}/"))
-    new.pop("color", None)
-    if "label" in series:
-        new["label"] = series["label"].replace(agent_name(0), name)
-    return new
+from .layout import layout_path, write_layout  # noqa: E402  (the layout lives in its module)

@@ -49,7 +49,7 @@ import signal
 import sys
 import traceback
 from collections.abc import Sequence
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from importlib import metadata
 from multiprocessing.connection import Connection
 from pathlib import Path
@@ -61,17 +61,15 @@ from foxglove_schemas_protobuf.LocationFix_pb2 import LocationFix
 from foxglove_schemas_protobuf.SceneUpdate_pb2 import SceneUpdate
 
 from .. import __version__
-from ..plant.contract import HEADING, KIND_INPUTS, LANDED, PHASE, POS
+from ..plant.contract import HEADING, KIND_INPUTS, LANDED, OPEN, PHASE, POS
 from ..world.landing import landing_errors
 from . import topics as sig
+from .layers import SceneLayers
 from .recorder import Recorder, write_layout
 from .scene import (
-    CENTROID_COLOR,
-    CENTROID_TRACK_ID,
     DESIRED_CENTROID_COLOR,
     DESIRED_CENTROID_ID,
     EVENTS_TOPIC,
-    SCENE_TOPIC,
     TRANSFORMS_TOPIC,
     agent_name,
     agent_topic,
@@ -81,7 +79,6 @@ from .scene import (
     line_entity_bytes,
     location_fixes_bytes,
     log_message,
-    scene_update_bytes,
 )
 
 if TYPE_CHECKING:
@@ -139,6 +136,14 @@ class LogSetup:
     #: (2,) m/s the [wind] mean, when the agents estimate the wind (/chute_XX/wind); else None
     mean_wind: tuple[float, float] | None = None
     live: tuple[str, int] | None = None  # (host, port) of the live view's WebSocket server
+    #: layer -> k: that scene layer is written every k-th recorded step (cosim.log.layers)
+    scene_decimation: dict[str, int] = field(default_factory=dict)
+    near_miss_m: float = 5.0  # the safety monitor's near-miss margin ([avoidance] near_miss_m)
+    #: the 3D view of the layout: the release box's centre and size (m) and the target
+    release_m: tuple[float, float, float] = (0.0, 0.0, 0.0)
+    spread_m: tuple[float, float, float] = (0.0, 0.0, 0.0)
+    plot_series: int = 16  # per-agent series in a plot at most; beyond, the swarm's spread
+    gps_sigma_m: float = 0.0  # the GPS σ per axis: the covariance of the map's GPS fixes
 
     @classmethod
     def of(cls, info: RunInfo, path: Path | None, scenario_text: str | None,
@@ -163,6 +168,11 @@ class LogSetup:
                        if s.localization.enabled and s.localization.estimate_wind else None),
             origin=tuple(s.swarm.origin_lla), target=tuple(float(v) for v in s.swarm.target_m),
             trail_len=max(1, round(s.record.trail_s / s.run.step_s / decimation)),
+            scene_decimation=dict(s.record.scene_decimation),
+            near_miss_m=float(s.avoidance.near_miss_m), plot_series=s.record.plot_series,
+            gps_sigma_m=float(s.sensors.gps.sigma_m),
+            release_m=tuple(float(v) for v in s.swarm.release_m),
+            spread_m=tuple(float(v) for v in s.swarm.spread_m),
             canopy_radius_m=info.model.body_radius_m, kappa=info.model.kappa,
             run_metadata=run_meta, onboard_metadata=info.model_report.metadata(),
             fmu_versions=dict(info.fmu),
@@ -331,11 +341,14 @@ class LogWriter:
         self.trail = np.empty((n + 1, setup.trail_len, 3))
         self.trail_count = 0
         self.canopy_radius_m = setup.canopy_radius_m
-        self.names = [agent_name(i) for i in range(n)]
+        self.names = [agent_name(i, n) for i in range(n)]
+        self.layers = SceneLayers(self.names, canopy_radius_m=setup.canopy_radius_m,
+                                  target_xy=setup.target, decimation=setup.scene_decimation)
         self.topics = {
-            name: [agent_topic(i, name) for i in range(n)]
+            name: [agent_topic(i, name, n) for i in range(n)]
             for name in ("truth", "command", "gps", "compass", "relative", "location",
                            "estimate", "estimate_fused", "estimate_error", "beliefs", "wind",
+                           "gps_fix",
                            "centroid_estimate", "avoidance", "guidance")
         }  # fmt: skip
         self.t_ns = 0  # time of the last record written
@@ -358,12 +371,14 @@ class LogWriter:
         rec = self.recorder
         t = record.t_ns
         self.t_ns = t
-        for level, text, _agent in record.events:
-            rec.write_proto(EVENTS_TOPIC, log_message(t, level, text, "cosim"), t)
+        names = self.names
+        for level, text, agent in record.events:  # named by the agent's topic prefix
+            who = "cosim" if agent is None else names[agent]
+            rec.write_proto(EVENTS_TOPIC, log_message(t, level, text, who), t)
         for kind, i, j in record.encounters:
             level = "ERROR" if kind == "collision" else "WARNING"
-            text = f"{kind.replace('_', ' ')}: chute_{i:02d} and chute_{j:02d}"
-            rec.write_proto(EVENTS_TOPIC, log_message(t, level, text, "safety"), t)
+            text = f"{kind.replace('_', ' ')}: {names[i]} and {names[j]}"
+            rec.write_proto(EVENTS_TOPIC, log_message(t, level, text, names[i]), t)
         if record.k % self.decimation:
             return
         n = self.n
@@ -375,12 +390,20 @@ class LogWriter:
         topics = self.topics
         if "truth" in self.groups:
             self._rows(topics["truth"], sig.Truth, truth, t)
+            self._one("/swarm/truth", sig.SwarmTruth(_spread(pos[:, 2]), _spread(truth[:, 5])), t)
         if "commands" in self.groups:
             self._rows(topics["command"], self.command_signal,
                        np.hstack([record.commands, record.wind]), t)
         if "sensors" in self.groups:
             valid = np.flatnonzero(record.gps_valid).tolist()
             self._rows([topics["gps"][i] for i in valid], sig.GpsFix, record.gps[valid], t)
+            if valid:  # the fixes on the map, with their covariance
+                var = self.setup.gps_sigma_m ** 2
+                fixes = location_fixes_bytes(
+                    t, self.origin, record.gps[valid], [self.names[i] for i in valid],
+                    position_covariances=np.broadcast_to(np.eye(3) * var, (len(valid), 3, 3)))
+                for i, fix in zip(valid, fixes, strict=True):
+                    rec.write_proto_bytes(topics["gps_fix"][i], LocationFix, fix, t)
             self._rows(topics["compass"], sig.Compass, record.compass[:, None], t)
             measured: list[list[dict[str, Any]]] = [[] for _ in range(self.n)]
             pairs = record.rel_pairs
@@ -415,25 +438,26 @@ class LogWriter:
             min_sep, collisions, near_misses = record.safety
             landed = truth[:, PHASE] == LANDED
             centroid_error, rms = landing_errors(pos[:, :2], landed, self.target_xy)
+            now = math.inf
+            if n >= 2:
+                from scipy.spatial import cKDTree
+
+                now = float(cKDTree(pos).query(pos, k=2)[0][:, 1].min())
+            body = 2.0 * self.canopy_radius_m
             self._one("/swarm/metrics", sig.SwarmMetrics(
                 int(np.count_nonzero(landed)), min_sep, collisions, near_misses,
-                centroid_error, rms), t)  # fmt: skip
+                centroid_error, rms, now, body, body + self.setup.near_miss_m), t)  # fmt: skip
         if "scene" in self.groups:
-            track = self.trail[n, : self.trail_count]
-            extra.append(
-                (CENTROID_TRACK_ID, line_entity_bytes(CENTROID_TRACK_ID, t, track, CENTROID_COLOR))
-            )
-            scene = scene_update_bytes(
-                t,
-                pos,
-                truth[:, PHASE].astype(int),
-                self.trail[:n, : self.trail_count],
-                self.target,
-                record.links,
-                canopy_radius_m=self.canopy_radius_m,
-                extra_entity_bytes=extra,
-            )
-            rec.write_proto_bytes(SCENE_TOPIC, SceneUpdate, scene, t)
+            layers: dict[str, list[tuple[str, bytes]]] = {}
+            for entity_id, data in extra:
+                layer = {"cell": "cells", "cone": "cones", "ellipse": "ellipses"}.get(
+                    entity_id.rsplit("/", 1)[-1], "guidance")
+                layers.setdefault(layer, []).append((entity_id, data))
+            link_points = pos[np.asarray(record.links, dtype=np.intp).reshape(-1)]
+            for topic, data in self.layers.updates(
+                    t, truth[:, PHASE].astype(int), self.trail[:n], self.trail_count,
+                    self.trail[n, : self.trail_count], link_points, layers):
+                rec.write_proto_bytes(topic, SceneUpdate, data, t)
             rec.write_proto_bytes(TRANSFORMS_TOPIC, FrameTransforms,
                                   frame_transforms_bytes(t, pos, truth[:, HEADING]), t)  # fmt: skip
             fixes = location_fixes_bytes(t, self.origin, pos, self.names)
@@ -454,14 +478,14 @@ class LogWriter:
             if len(xy) >= 3:
                 x, y = xy[:, 0], xy[:, 1]
                 areas[i] = 0.5 * abs(np.dot(x, np.roll(y, 1)) - np.dot(y, np.roll(x, 1)))
-                if "scene" in self.groups:
+                if "scene" in self.groups and truth[i, PHASE] == OPEN:  # not once landed
                     ring = np.vstack([xy, xy[:1]])
                     pts = np.column_stack([ring, np.full(len(ring), truth[i, 2])])
                     entities.append(
                         (f"{name}/cell", line_entity_bytes(f"{name}/cell", t, pts, CELL_COLOR))
                     )
             cone = a.cone_xy[cone_starts[i] : cone_starts[i + 1]]
-            if len(cone) >= 3 and "scene" in self.groups:
+            if len(cone) >= 3 and "scene" in self.groups and truth[i, PHASE] == OPEN:
                 ring = np.vstack([cone, cone[:1]])
                 pts = np.column_stack([ring, np.full(len(ring), truth[i, 2])])
                 entities.append(
@@ -516,6 +540,8 @@ class LogWriter:
         errors = np.column_stack([np.hypot(err[:, 0], err[:, 1]), np.abs(err[:, 2]),
                                   np.linalg.norm(err, axis=1), err_pre])  # fmt: skip
         self._rows(topics["estimate_error"], sig.EstimateError, errors, t)
+        self._one("/swarm/estimate_error",
+                  sig.SwarmEstimateError(_spread(errors[:, 0]), _spread(errors[:, 1])), t)
         c = b.centroid
         c_err = np.hypot(c[:, 0] - self.target[0], c[:, 1] - self.target[1])
         self._rows(topics["centroid_estimate"], sig.CentroidEstimate,
@@ -574,6 +600,10 @@ class LogWriter:
         finally:
             counts = rec.abort(error or status)
         return counts
+
+
+def _spread(values: np.ndarray) -> sig.Spread:
+    return sig.Spread(float(values.min()), float(values.mean()), float(values.max()))
 
 
 # ---------------------------------------------------------------------- the observer
@@ -648,16 +678,21 @@ class LogObserver:
             return
         t = result.end_ns
         failure: BaseException | None = None
+        counts: dict[str, int] | None = None
         try:
             if self.process is not None:
-                self.process.end(t, result.status, result.error)
+                counts = self.process.end(t, result.status, result.error)
             elif self.log_writer is not None:
-                self.log_writer.finish(t, result.status, result.error)
+                counts = self.log_writer.finish(t, result.status, result.error)
         except BaseException as err:  # noqa: BLE001 - raised below, after the layout
             failure = err
         try:
             if self.path is not None:
-                write_layout(self.path, n_agents=self.setup.n)
+                setup = self.setup
+                # the topics written (none written: those the scenario records)
+                write_layout(self.path, setup.n, topics=counts or None,
+                             release_m=setup.release_m, spread_m=setup.spread_m,
+                             target_xy=setup.target, plot_series=setup.plot_series)  # fmt: skip
         except Exception:
             if failure is None:
                 raise

@@ -301,8 +301,10 @@ def _points_bytes(points: NDArray[np.float64]) -> bytes:
 # --------------------------------------------------------------------------- names and time
 
 
-def agent_name(i: int) -> str:
-    """Name of agent ``i`` (0-based): ``agent_name(3) == "chute_03"``.
+def agent_name(i: int, n: int | None = None) -> str:
+    """Name of agent ``i`` (0-based) of a swarm of ``n``: ``agent_name(3) == "chute_03"``,
+    zero-padded to the width of the largest index (at least two digits), so that the names
+    sort in order: ``agent_name(7, 1000) == "chute_007"``.
 
     The name is the agent's topic prefix, scene-entity id and transform frame id.
     """
@@ -310,14 +312,15 @@ def agent_name(i: int) -> str:
         if isinstance(i, bool) or not isinstance(i, int | np.integer) or i < 0:
             raise ValueError(f"agent index must be a non-negative integer, got {i!r}")
         i = int(i)
-    return f"chute_{i:02d}"
+    width = 2 if n is None or n <= 100 else len(str(int(n) - 1))
+    return f"chute_{i:0{width}d}"
 
 
-def agent_topic(i: int, signal: str) -> str:
-    """Per-agent topic ``/chute_03/<signal>`` (DESIGN §6)."""
+def agent_topic(i: int, signal: str, n: int | None = None) -> str:
+    """Per-agent topic ``/chute_03/<signal>`` (DESIGN §6) of agent ``i`` of ``n``."""
     if not signal or signal.startswith("/"):
         raise ValueError(f"signal must be a non-empty relative name, got {signal!r}")
-    return f"/{agent_name(i)}/{signal}"
+    return f"/{agent_name(i, n)}/{signal}"
 
 
 def timestamp(t_ns: int) -> Timestamp:
@@ -663,9 +666,9 @@ class _AgentFields(NamedTuple):
     child_frame: bytes  # FrameTransform.child_frame_id
 
 
-@functools.lru_cache(maxsize=1024)
-def _agent_fields(i: int) -> _AgentFields:
-    name = agent_name(i)
+@functools.lru_cache(maxsize=4096)
+def _agent_fields(i: int, n: int | None = None) -> _AgentFields:
+    name = agent_name(i, n)
     trail_id = f"{name}/trail"
     return _AgentFields(
         name,
@@ -788,7 +791,7 @@ def scene_update_bytes(
     offset = 0
     rows = zip(pos.tolist(), phase_list, trail_sizes, strict=True)
     for i, ((x, y, z), phase, k) in enumerate(rows):
-        name, id_field, text, trail_id, trail_id_field, _ = _agent_fields(i)
+        name, id_field, text, trail_id, trail_id_field, _ = _agent_fields(i, n)
         canopy_prefix, cylinder_suffix, trail_line = by_phase[phase]
         label_prefix, label_suffix = _label_parts(len(text))
         canopy = b"".join(
@@ -855,7 +858,8 @@ def frame_transforms(t_ns: int, positions: ArrayLike, headings: ArrayLike) -> Fr
 def frame_transforms_bytes(t_ns: int, positions: ArrayLike, headings: ArrayLike) -> bytes:
     """:func:`frame_transforms` serialised (protobuf wire format): what the recorder logs."""
     pos = _array("positions", positions, (None, 3))
-    psi = _array("headings", headings, (len(pos),))
+    n = len(pos)
+    psi = _array("headings", headings, (n,))
     head = _len(_TF_TIMESTAMP, timestamp(t_ns).SerializeToString()) + _len(
         _TF_PARENT, FRAME_ID.encode()
     )
@@ -863,7 +867,7 @@ def frame_transforms_bytes(t_ns: int, positions: ArrayLike, headings: ArrayLike)
     for i, ((x, y, z), h) in enumerate(zip(pos.tolist(), psi.tolist(), strict=True)):
         transform = (
             head
-            + _agent_fields(i).child_frame
+            + _agent_fields(i, n).child_frame
             + _TF_TRANSLATION_PREFIX
             + _xyz(x, y, z)
             + _TF_ROTATION_PREFIX

@@ -21,7 +21,8 @@ import numpy as np
 
 __all__ = ["schema", "names", "records", "command_signal", "Truth", "GpsFix", "Compass",
            "Centroid", "Estimate", "FusedEstimate", "EstimateError", "WindEstimate",
-           "CentroidEstimate", "Avoidance", "SwarmMetrics", "XY", "Offset", "Relative", "Belief",
+           "CentroidEstimate", "Avoidance", "SwarmMetrics", "Spread", "SwarmTruth",
+           "SwarmEstimateError", "XY", "Offset", "Relative", "Belief",
            "Beliefs", "Link", "Graph", "Guidance"]  # fmt: skip
 
 #: JSON-schema types of the scalar annotations a signal may use
@@ -211,11 +212,41 @@ class SwarmMetrics:
     """``/swarm/metrics``: the running safety figures and the landing errors."""
 
     landed: int
-    min_separation_m: float
+    min_separation_m: float  # the smallest so far
     collisions: int
     near_misses: int
     centroid_error_m: float
     rms_to_target_m: float
+    separation_m: float  # the smallest distance between two agents now (inf: fewer than two)
+    collision_m: float  # the safety monitor's thresholds, to plot beside it: 2 δ
+    near_miss_m: float  # 2 δ + the near-miss margin
+
+
+@dataclass(frozen=True)
+class Spread:
+    """The smallest, mean and largest of one value over the agents."""
+
+    min: float
+    mean: float
+    max: float
+
+
+@dataclass(frozen=True)
+class SwarmTruth:
+    """``/swarm/truth``: the altitude (m) and vertical speed (m/s) over the agents, for plots
+    of swarms too large for one series per agent."""
+
+    z: Spread
+    vz: Spread
+
+
+@dataclass(frozen=True)
+class SwarmEstimateError:
+    """``/swarm/estimate_error``: the agents' own-position errors (m, fused estimate against
+    the truth) over the swarm."""
+
+    horizontal: Spread
+    vertical: Spread
 
 
 @dataclass(frozen=True)

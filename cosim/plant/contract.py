@@ -68,6 +68,7 @@ PHASES = ("free_fall", "opening", "open", "landed")
 POS = slice(OUTPUTS.index("x"), OUTPUTS.index("z") + 1)
 HEADING, PHASE = OUTPUTS.index("heading"), OUTPUTS.index("phase")
 LANDED = PHASES.index("landed")
+OPEN = PHASES.index("open")
 _PHASE_WORDS = {"free_fall": "free fall", "opening": "canopy opening", "open": "open",
                 "landed": "landed"}  # fmt: skip
 

@@ -82,13 +82,18 @@ def event_texts(phase: np.ndarray, before: np.ndarray | None, starting: list, en
                 ) -> list[tuple[str, str, int | None]]:  # fmt: skip
     """The (level, text, agent) of a step's events: phase changes, scheduled events starting
     and GPS coming back (``starting`` / ``ending``: (kind, agents) of Events)."""
+    from ..log.scene import agent_name
+
+    n = len(phase)
     log: list[tuple[str, str, int | None]] = []
     if before is not None:
         for i in np.flatnonzero(phase != before):
-            log.append(("INFO", f"chute_{i:02d}: {PHASE_TEXTS.get(phase[i], phase[i])}", int(i)))
+            log.append(("INFO", f"{agent_name(int(i), n)}: "
+                                f"{PHASE_TEXTS.get(phase[i], phase[i])}", int(i)))  # fmt: skip
     for kind, agents in starting:
-        log += [("WARNING", f"chute_{i:02d}: {EVENT_TEXTS[kind]}", int(i)) for i in agents]
+        log += [("WARNING", f"{agent_name(int(i), n)}: {EVENT_TEXTS[kind]}", int(i))
+                for i in agents]  # fmt: skip
     for kind, agents in ending:
         if kind == "gps_outage":
-            log += [("INFO", f"chute_{i:02d}: GPS back", int(i)) for i in agents]
+            log += [("INFO", f"{agent_name(int(i), n)}: GPS back", int(i)) for i in agents]
     return log

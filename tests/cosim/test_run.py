@@ -110,7 +110,7 @@ def test_scene_carries_the_covariance_ellipses(quick_log):
     path, _ = quick_log
     with path.open("rb") as f:
         last = None
-        for _, _, message in make_reader(f).iter_messages(topics=["/swarm/scene"]):
+        for _, _, message in make_reader(f).iter_messages(topics=["/swarm/scene/ellipses"]):
             last = message
     scene = SceneUpdate.FromString(last.data)
     ids = {e.id for e in scene.entities}
@@ -127,9 +127,10 @@ def test_log_carries_cells_cones_and_the_avoidance_topic(quick_log):
     rows, own_z = [], {}
     with path.open("rb") as f:
         for _, channel, message in make_reader(f).iter_messages(
-            topics=["/swarm/scene", "/chute_00/avoidance", "/chute_00/estimate_fused"]
+            topics=["/swarm/scene/cells", "/swarm/scene/cones", "/swarm/scene/ellipses",
+                    "/chute_00/avoidance", "/chute_00/estimate_fused"]
         ):
-            if channel.topic == "/swarm/scene":
+            if channel.topic.startswith("/swarm/scene"):
                 kinds |= {
                     e.id.split("/")[-1] for e in SceneUpdate.FromString(message.data).entities
                 }
