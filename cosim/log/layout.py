@@ -11,8 +11,10 @@ Which panel answers which question (the README's Foxglove section):
   far, beside the collision and near-miss distances.
 - **Landing**: where does the centroid land? The centroid's distance to the target, the
   agents landed.
-- **Altitude**, **Vertical speed**: per agent (``/chute_XX/truth``), or ``/swarm/truth``'s spread.
-- **Localization error**: per agent (``/chute_XX/estimate_error``) or ``/swarm/estimate_error``.
+- **Altitude**, **Vertical speed**: per agent (``/chute_XX/truth``), or the spread of
+  ``/swarm/truth_stats``.
+- **Localization error**: per agent (``/chute_XX/estimate_error``), or the spread of
+  ``/swarm/estimate_error_stats``.
 - **Guidance**: the IK's centroid error per agent (``/chute_XX/guidance``).
 - **Map**: the true positions and the GPS fixes with their covariances (``/chute_XX/location``,
   ``/chute_XX/gps_fix``).
@@ -132,11 +134,11 @@ def build_layout(topics: Collection[str], n_agents: int, *,
             _series(f"{m}.rms_to_target_m", "RMS to target", PALETTE[5]),
             _series(f"{m}.landed", "landed", PALETTE[4])])  # fmt: skip
     for panel, title, signal, field, swarm, swarm_field in (
-        ("Plot!altitude", "Altitude z (m)", "truth", "z", "/swarm/truth", "z"),
+        ("Plot!altitude", "Altitude z (m)", "truth", "z", "/swarm/truth_stats", "z"),
         ("Plot!sink_rate", "Vertical speed vz (m/s, < 0 while falling)", "truth", "vz",
-         "/swarm/truth", "vz"),
+         "/swarm/truth_stats", "vz"),
         ("Plot!estimate_error", "Localization error |estimate - truth| (m)", "estimate_error",
-         "horizontal", "/swarm/estimate_error", "horizontal"),
+         "horizontal", "/swarm/estimate_error_stats", "horizontal"),
         ("Plot!guidance", "Guidance: IK centroid error |c_d - f(x)| (m)", "guidance",
          "ik_error_m", "", ""),
     ):  # fmt: skip
@@ -205,4 +207,5 @@ def full_topics(n_agents: int) -> set[str]:
     per_agent = ("truth", "estimate_error", "guidance", "location", "gps_fix")
     return ({agent_topic(i, s) for i in range(n_agents) for s in per_agent}
             | set(LAYER_TOPICS.values())
-            | {"/swarm/metrics", "/swarm/truth", "/swarm/estimate_error", EVENTS_TOPIC})
+            | {"/swarm/metrics", "/swarm/truth_stats", "/swarm/estimate_error_stats",
+               EVENTS_TOPIC})

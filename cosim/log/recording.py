@@ -390,7 +390,8 @@ class LogWriter:
         topics = self.topics
         if "truth" in self.groups:
             self._rows(topics["truth"], sig.Truth, truth, t)
-            self._one("/swarm/truth", sig.SwarmTruth(_spread(pos[:, 2]), _spread(truth[:, 5])), t)
+            self._one("/swarm/truth_stats",
+                      sig.SwarmTruth(_spread(pos[:, 2]), _spread(truth[:, 5])), t)
         if "commands" in self.groups:
             self._rows(topics["command"], self.command_signal,
                        np.hstack([record.commands, record.wind]), t)
@@ -540,7 +541,7 @@ class LogWriter:
         errors = np.column_stack([np.hypot(err[:, 0], err[:, 1]), np.abs(err[:, 2]),
                                   np.linalg.norm(err, axis=1), err_pre])  # fmt: skip
         self._rows(topics["estimate_error"], sig.EstimateError, errors, t)
-        self._one("/swarm/estimate_error",
+        self._one("/swarm/estimate_error_stats",
                   sig.SwarmEstimateError(_spread(errors[:, 0]), _spread(errors[:, 1])), t)
         c = b.centroid
         c_err = np.hypot(c[:, 0] - self.target[0], c[:, 1] - self.target[1])

@@ -233,7 +233,7 @@ class Spread:
 
 @dataclass(frozen=True)
 class SwarmTruth:
-    """``/swarm/truth``: the altitude (m) and vertical speed (m/s) over the agents, for plots
+    """``/swarm/truth_stats``: the altitude (m) and vertical speed (m/s) over the agents, for plots
     of swarms too large for one series per agent."""
 
     z: Spread
@@ -242,7 +242,7 @@ class SwarmTruth:
 
 @dataclass(frozen=True)
 class SwarmEstimateError:
-    """``/swarm/estimate_error``: the agents' own-position errors (m, fused estimate against
+    """``/swarm/estimate_error_stats``: the agents' own-position errors (m, fused estimate against
     the truth) over the swarm."""
 
     horizontal: Spread

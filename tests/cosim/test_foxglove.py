@@ -200,10 +200,10 @@ def test_agent_names_sort_in_order_at_any_swarm_size():
 
 
 def test_large_swarms_plot_the_swarm_s_spread_instead_of_one_series_per_agent():
-    topics = {agent_topic(i, "truth", 40) for i in range(40)} | {"/swarm/truth", "/events"}
+    topics = {agent_topic(i, "truth", 40) for i in range(40)} | {"/swarm/truth_stats", "/events"}
     layout = build_layout(topics, 40, plot_series=16)
     values = [s["value"] for s in layout["configById"]["Plot!altitude"]["paths"]]
-    assert values == ["/swarm/truth.z.min", "/swarm/truth.z.mean", "/swarm/truth.z.max"]
+    assert values == [f"/swarm/truth_stats.z.{k}" for k in ("min", "mean", "max")]
     small = build_layout({agent_topic(i, "truth") for i in range(3)}, 3)
     values = [s["value"] for s in small["configById"]["Plot!altitude"]["paths"]]
     assert values == [f"/chute_0{i}/truth.z" for i in range(3)]
