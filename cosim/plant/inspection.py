@@ -207,8 +207,10 @@ def summarize_log(path: str | Path) -> str:
                 raise LogReadError(f"{path}: an MCAP file without a summary (not finished)")
             meta = {m.name: dict(m.metadata) for m in reader.iter_metadata()}
             last = None
-            if any(c.topic == "/swarm/metrics" for c in summary.channels.values()):
-                for _, _, message in reader.iter_messages(topics=["/swarm/metrics"]):
+            sizes: dict[int, int] = {}  # the bytes of each channel's messages (uncompressed)
+            for _, channel, message in reader.iter_messages():
+                sizes[channel.id] = sizes.get(channel.id, 0) + len(message.data)
+                if channel.topic == "/swarm/metrics":
                     last = message
             attachments = [a.name for a in reader.iter_attachments()]
     except LogReadError:
@@ -245,21 +247,29 @@ def summarize_log(path: str | Path) -> str:
     if attachments:
         lines.append("  attachments: " + ", ".join(attachments))
     counts = stats.channel_message_counts
-    per_signal: dict[str, list[int]] = {}
-    swarm: list[tuple[str, int]] = []
+    per_signal: dict[str, list[tuple[int, int]]] = {}
+    swarm: list[tuple[str, int, int]] = []
     agents = set()
     for cid, channel in summary.channels.items():
         parts = channel.topic.split("/")
         if channel.topic.startswith("/chute_") and len(parts) >= 3:
             agents.add(parts[1])
-            per_signal.setdefault("/".join(parts[2:]), []).append(counts.get(cid, 0))
+            per_signal.setdefault("/".join(parts[2:]), []).append(
+                (counts.get(cid, 0), sizes.get(cid, 0)))
         else:
-            swarm.append((channel.topic, counts.get(cid, 0)))
-    lines.append(f"  {len(agents)} agents; per-agent topics (/chute_XX/...: agents, messages):")
-    for signal, n in sorted(per_signal.items()):
-        lines.append(f"    {signal:<22} {len(n):>5} {sum(n):>9}")
-    lines.append("  swarm topics (messages):")
-    lines += [f"    {t:<22} {n:>15}" for t, n in sorted(swarm)]
+            swarm.append((channel.topic, counts.get(cid, 0), sizes.get(cid, 0)))
+    total = max(1, sum(sizes.values()))
+    lines.append(f"  {path.stat().st_size / 1e6:.1f} MB on disk, {total / 1e6:.1f} MB of "
+                 "message data before compression; bytes and share of the message data:")
+    lines.append(f"  {len(agents)} agents; per-agent topics (/chute_XX/...: agents, messages, "
+                 "bytes, share):")  # fmt: skip
+    for signal, rows in sorted(per_signal.items()):
+        size = sum(b for _, b in rows)
+        lines.append(f"    {signal:<22} {len(rows):>5} {sum(n for n, _ in rows):>9} "
+                     f"{size:>12} {100 * size / total:>5.1f} %")  # fmt: skip
+    lines.append("  swarm topics (messages, bytes, share):")
+    lines += [f"    {t:<22} {n:>15} {b:>12} {100 * b / total:>5.1f} %"
+              for t, n, b in sorted(swarm)]  # fmt: skip
     if last is not None:
         final = json.loads(last.data)
         lines.append(f"  final (t = {last.log_time / 1e9:g} s):")

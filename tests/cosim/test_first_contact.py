@@ -189,8 +189,11 @@ def test_summary_lists_per_agent_topics_and_the_final_figures(tmp_path, capsys) 
     assert main(["summary", str(log)]) == 0
     text = capsys.readouterr().out
     for signal in ("truth", "command", "gps", "estimate", "beliefs", "avoidance", "guidance"):
-        assert re.search(rf"^\s+{signal}\s+3\s+\d+$", text, re.M), signal
-    assert re.search(r"^\s+/swarm/metrics\s+\d+$", text, re.M)
+        assert re.search(rf"^\s+{signal}\s+3\s+\d+\s+\d+\s+[\d.]+ %$", text, re.M), signal
+    assert re.search(r"^\s+/swarm/metrics\s+\d+\s+\d+\s+[\d.]+ %$", text, re.M)
+    shares = [float(x) for x in re.findall(r"([\d.]+) %$", text, re.M)]
+    assert sum(shares) == pytest.approx(100.0, abs=0.5)  # every topic's bytes, once
+    assert "MB on disk" in text
     assert re.search(rf"centroid_error_m\s+{m['centroid_error_m']:.2f} m", text)
     assert re.search(rf"rms_to_target_m\s+{m['rms_to_target_m']:.2f} m", text)
     assert re.search(rf"min_separation_m\s+{m['min_separation_m']:.2f} m", text)
