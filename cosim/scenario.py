@@ -435,6 +435,10 @@ class RecordSection(_Section):
     ]  # fmt: skip
     decimation: Annotated[int, Field(ge=1)] = Field(1, description="record every k-th step")
     trail_s: NonNegative = Field(60.0, description="length of the trails in the 3D scene")
+    per_agent_topics: Annotated[int, Field(ge=0)] = Field(
+        50, description="up to this many agents, every agent has its own topics "
+        "(/chute_XX/truth, ...); above, each per-agent signal is one /swarm/<signal> topic "
+        "holding all agents (/swarm/truth.agents[7].z), so the log keeps under 100 channels")
     plot_series: Annotated[int, Field(ge=1)] = Field(
         16, description="per-agent series in a plot of the layout at most; a larger swarm is "
         "plotted as its min / mean / max")

@@ -66,9 +66,11 @@ def _per_agent(topics: Collection[str], n: int, cap: int, signal: str, field: st
     """One series per agent (``/chute_XX/<signal>.<field>``) up to ``cap`` agents, else the
     swarm's min / mean / max (``<swarm_topic>.<swarm_field>.min``, ...)."""
     if n <= cap:
-        return [_series(f"{agent_topic(i, signal)}.{field}", f"{agent_name(i, n)} {field}",
-                        PALETTE[i % len(PALETTE)])
-                for i in range(n) if agent_topic(i, signal) in topics]  # fmt: skip
+        swarm = f"/swarm/{signal}"  # the swarm topic of a signal, in a large swarm's log
+        return [_series(f"{agent_topic(i, signal, n)}.{field}" if agent_topic(i, signal, n)
+                        in topics else f"{swarm}.agents[{i}].{field}",
+                        f"{agent_name(i, n)} {field}", PALETTE[i % len(PALETTE)])
+                for i in range(n) if agent_topic(i, signal, n) in topics or swarm in topics]
     if swarm_topic not in topics:
         return []
     return [_series(f"{swarm_topic}.{swarm_field}.{k}", f"{k} over {n} agents", color)
@@ -145,8 +147,8 @@ def build_layout(topics: Collection[str], n_agents: int, *,
         paths = _per_agent(topics, n, cap, signal, field, swarm, swarm_field)
         if paths:
             panels[panel] = _plot(title, paths)
-    fixes = [t for i in range(min(n, cap)) for t in (agent_topic(i, "location"),
-                                                     agent_topic(i, "gps_fix")) if t in topics]
+    fixes = [t for i in range(min(n, cap)) for t in (agent_topic(i, "location", n),
+                                                     agent_topic(i, "gps_fix", n)) if t in topics]
     if fixes:
         panels["map!location"] = {"title": "Map (truth, GPS fixes)", "layer": "map",
                                   "zoomLevel": 16, "followTopic": fixes[0],
@@ -205,7 +207,7 @@ def write_layout(log_path: str | os.PathLike[str], n_agents: int = 1,
 def full_topics(n_agents: int) -> set[str]:
     """The topics with a panel in a full recording of ``n_agents``."""
     per_agent = ("truth", "estimate_error", "guidance", "location", "gps_fix")
-    return ({agent_topic(i, s) for i in range(n_agents) for s in per_agent}
+    return ({agent_topic(i, s, n_agents) for i in range(n_agents) for s in per_agent}
             | set(LAYER_TOPICS.values())
             | {"/swarm/metrics", "/swarm/truth_stats", "/swarm/estimate_error_stats",
                EVENTS_TOPIC})

@@ -143,6 +143,8 @@ class LogSetup:
     release_m: tuple[float, float, float] = (0.0, 0.0, 0.0)
     spread_m: tuple[float, float, float] = (0.0, 0.0, 0.0)
     plot_series: int = 16  # per-agent series in a plot at most; beyond, the swarm's spread
+    #: above this many agents, the per-agent signals go to /swarm/<signal> topics
+    per_agent_topics: int = 50
     gps_sigma_m: float = 0.0  # the GPS σ per axis: the covariance of the map's GPS fixes
 
     @classmethod
@@ -171,6 +173,7 @@ class LogSetup:
             scene_decimation=dict(s.record.scene_decimation),
             near_miss_m=float(s.avoidance.near_miss_m), plot_series=s.record.plot_series,
             gps_sigma_m=float(s.sensors.gps.sigma_m),
+            per_agent_topics=s.record.per_agent_topics,
             release_m=tuple(float(v) for v in s.swarm.release_m),
             spread_m=tuple(float(v) for v in s.swarm.spread_m),
             canopy_radius_m=info.model.body_radius_m, kappa=info.model.kappa,
@@ -342,6 +345,10 @@ class LogWriter:
         self.trail_count = 0
         self.canopy_radius_m = setup.canopy_radius_m
         self.names = [agent_name(i, n) for i in range(n)]
+        #: a large swarm: its per-agent signals on /swarm/<signal> topics (one message a step)
+        self.swarm_topics = n > setup.per_agent_topics
+        #: the agents whose positions and GPS fixes go on the map (LocationFix per agent)
+        self.on_map = list(range(n if not self.swarm_topics else min(n, setup.plot_series)))
         self.layers = SceneLayers(self.names, canopy_radius_m=setup.canopy_radius_m,
                                   target_xy=setup.target, decimation=setup.scene_decimation)
         self.topics = {
@@ -389,30 +396,31 @@ class LogWriter:
         self._append_trail(pos, centroid)
         topics = self.topics
         if "truth" in self.groups:
-            self._rows(topics["truth"], sig.Truth, truth, t)
+            self._rows("truth", sig.Truth, truth, t)
             self._one("/swarm/truth_stats",
-                      sig.SwarmTruth(_spread(pos[:, 2]), _spread(truth[:, 5])), t)
+                      sig.TruthStats(_spread(pos[:, 2]), _spread(truth[:, 5])), t)
         if "commands" in self.groups:
-            self._rows(topics["command"], self.command_signal,
+            self._rows("command", self.command_signal,
                        np.hstack([record.commands, record.wind]), t)
         if "sensors" in self.groups:
             valid = np.flatnonzero(record.gps_valid).tolist()
-            self._rows([topics["gps"][i] for i in valid], sig.GpsFix, record.gps[valid], t)
+            self._rows("gps", sig.GpsFix, record.gps[valid], t, agents=valid)
             if valid:  # the fixes on the map, with their covariance
                 var = self.setup.gps_sigma_m ** 2
                 fixes = location_fixes_bytes(
                     t, self.origin, record.gps[valid], [self.names[i] for i in valid],
                     position_covariances=np.broadcast_to(np.eye(3) * var, (len(valid), 3, 3)))
                 for i, fix in zip(valid, fixes, strict=True):
-                    rec.write_proto_bytes(topics["gps_fix"][i], LocationFix, fix, t)
-            self._rows(topics["compass"], sig.Compass, record.compass[:, None], t)
+                    if i < len(self.on_map):
+                        rec.write_proto_bytes(topics["gps_fix"][i], LocationFix, fix, t)
+            self._rows("compass", sig.Compass, record.compass[:, None], t)
             measured: list[list[dict[str, Any]]] = [[] for _ in range(self.n)]
             pairs = record.rel_pairs
             rows = np.column_stack([pairs[:, 1], record.rel_offset]) if len(pairs) else ()
             for i, m in zip(pairs[:, 0].tolist(), sig.records(sig.Offset, rows), strict=True):
                 measured[i].append(m)
-            for i, topic in enumerate(topics["relative"]):
-                self._nested(topic, sig.Relative, {"measurements": measured[i]}, t)
+            self._agents_nested("relative", sig.Relative,
+                                [{"measurements": m} for m in measured], t)
         extra: list[tuple[str, bytes]] = []  # scene entities besides canopies, trails, links
         b = record.beliefs
         if b is not None:  # recorded only with the "estimates" group
@@ -461,8 +469,9 @@ class LogWriter:
                 rec.write_proto_bytes(topic, SceneUpdate, data, t)
             rec.write_proto_bytes(TRANSFORMS_TOPIC, FrameTransforms,
                                   frame_transforms_bytes(t, pos, truth[:, HEADING]), t)  # fmt: skip
-            fixes = location_fixes_bytes(t, self.origin, pos, self.names)
-            for topic, fix in zip(topics["location"], fixes, strict=True):
+            shown = self.on_map
+            fixes = location_fixes_bytes(t, self.origin, pos[shown], self.names[: len(shown)])
+            for topic, fix in zip(topics["location"], fixes, strict=False):
                 rec.write_proto_bytes(topic, LocationFix, fix, t)
 
     def _write_avoidance(self, rec: Recorder, t: int, truth: np.ndarray, a: AvoidanceRecord
@@ -493,7 +502,7 @@ class LogWriter:
                     (f"{name}/cone", line_entity_bytes(f"{name}/cone", t, pts, CONE_COLOR))
                 )
         rows = np.column_stack([a.z_min, a.centroids, a.goals, a.emergency.astype(float), areas])
-        self._rows(self.topics["avoidance"], sig.Avoidance, rows, t)
+        self._rows("avoidance", sig.Avoidance, rows, t)
         return entities
 
     def _write_guidance(self, rec: Recorder, t: int, g: GuidanceRecord, z: float
@@ -504,15 +513,13 @@ class LogWriter:
         rows = zip(*xy, g.guided.tolist(), g.gain.tolist(), g.horizon_steps.tolist(),
                    g.weight.tolist(), g.iterations.tolist(), g.ik_error_m.tolist(),
                    g.share.tolist(), strict=True)  # fmt: skip
-        for topic, (c, c_d, goal, u, guided, gain, steps, w, its, err, share) in zip(
-            self.topics["guidance"], rows, strict=True
-        ):
-            self._nested(topic, sig.Guidance, {
-                "mode": g.mode, "guided": guided, "centroid": {"x": c[0], "y": c[1]},
-                "desired_centroid": {"x": c_d[0], "y": c_d[1]},
-                "ik_target": {"x": goal[0], "y": goal[1]}, "input": {"x": u[0], "y": u[1]},
-                "gain": gain, "horizon_steps": steps, "postural_weight": w,
-                "ik_iterations": its, "ik_error_m": err, "airborne_share": share}, t)  # fmt: skip
+        self._agents_nested("guidance", sig.Guidance, [{
+            "mode": g.mode, "guided": guided, "centroid": {"x": c[0], "y": c[1]},
+            "desired_centroid": {"x": c_d[0], "y": c_d[1]},
+            "ik_target": {"x": goal[0], "y": goal[1]}, "input": {"x": u[0], "y": u[1]},
+            "gain": gain, "horizon_steps": steps, "postural_weight": w,
+            "ik_iterations": its, "ik_error_m": err, "airborne_share": share}
+            for c, c_d, goal, u, guided, gain, steps, w, its, err, share in rows], t)  # fmt: skip
         if "scene" not in self.groups:
             return []
         center = None
@@ -528,41 +535,65 @@ class LogWriter:
         """Per agent: the KF/EKF estimate before consensus (with σ and NIS; -1: no update),
         the fused own estimate ``post``, its error against the truth, the beliefs about the
         others and the centroid estimate."""
-        topics = self.topics
         sig_pre = np.sqrt(np.diagonal(b.self_pre_cov, axis1=1, axis2=2))
         nis = np.column_stack([b.gps_nis, b.compass_nis])
         nis = np.where(np.isfinite(nis), nis, -1.0)
-        self._rows(topics["estimate"], sig.Estimate,
+        self._rows("estimate", sig.Estimate,
                    np.hstack([b.self_pre, b.heading[:, None], sig_pre, nis]), t)
         sig_post = np.sqrt(np.diagonal(b.self_post_cov, axis1=1, axis2=2))
-        self._rows(topics["estimate_fused"], sig.FusedEstimate, np.hstack([post, sig_post]), t)
+        self._rows("estimate_fused", sig.FusedEstimate, np.hstack([post, sig_post]), t)
         err = post - truth[:, POS]
         err_pre = np.linalg.norm(b.self_pre - truth[:, POS], axis=1)
         errors = np.column_stack([np.hypot(err[:, 0], err[:, 1]), np.abs(err[:, 2]),
                                   np.linalg.norm(err, axis=1), err_pre])  # fmt: skip
-        self._rows(topics["estimate_error"], sig.EstimateError, errors, t)
+        self._rows("estimate_error", sig.EstimateError, errors, t)
         self._one("/swarm/estimate_error_stats",
-                  sig.SwarmEstimateError(_spread(errors[:, 0]), _spread(errors[:, 1])), t)
+                  sig.EstimateErrorStats(_spread(errors[:, 0]), _spread(errors[:, 1])), t)
         c = b.centroid
         c_err = np.hypot(c[:, 0] - self.target[0], c[:, 1] - self.target[1])
-        self._rows(topics["centroid_estimate"], sig.CentroidEstimate,
+        self._rows("centroid_estimate", sig.CentroidEstimate,
                    np.column_stack([c, c_err]), t)
         if b.wind is not None:
             error = np.hypot(*(b.wind - np.asarray(self.setup.mean_wind)).T)
-            self._rows(topics["wind"], sig.WindEstimate,
+            self._rows("wind", sig.WindEstimate,
                        np.column_stack([b.wind, b.wind_sigma, b.plant_wind, error]), t)
         sigma = np.sqrt(np.clip(b.cov_diag, 0.0, None))
-        for i, topic in enumerate(topics["beliefs"]):
+        messages = []
+        for i in range(self.n):
             js = np.flatnonzero(b.known[i])
             js = js[js != i]
             others = sig.records(sig.Belief, np.column_stack([js, b.mean[i, js], sigma[i, js]]))
-            self._nested(topic, sig.Beliefs, {"others": others}, t)
+            messages.append({"others": others})
+        self._agents_nested("beliefs", sig.Beliefs, messages, t)
 
-    def _rows(self, topics: Sequence[str], signal: type, rows: np.ndarray, t: int) -> None:
-        """One message of ``signal`` (a dataclass of cosim.log.topics) per row of ``rows``, the
-        columns in the signal's field order, to each topic."""
+    def _rows(self, name: str, signal: type, rows: np.ndarray, t: int,
+              agents: Sequence[int] | None = None) -> None:  # fmt: skip
+        """The per-agent signal ``name``: one message of ``signal`` (a dataclass of
+        cosim.log.topics) per row of ``rows`` (the columns in the signal's field order), for
+        the agents ``agents`` (default all, in order), to each agent's topic; in a large swarm
+        one message of them all on ``/swarm/<name>`` (:func:`cosim.log.topics.swarm_signal`)."""
+        if self.swarm_topics:
+            index = range(self.n) if agents is None else agents
+            items = sig.records(signal, rows)
+            self._nested(f"/swarm/{name}", sig.swarm_signal(signal), {
+                "agents": [{"agent": int(i), **m} for i, m in zip(index, items, strict=True)]},
+                t)  # fmt: skip
+            return
+        topics = self.topics[name]
+        if agents is not None:
+            topics = [topics[i] for i in agents]
         schema = sig.schema(signal)
         self.recorder.write_json_rows(topics, schema["title"], schema, sig.names(signal), rows, t)
+
+    def _agents_nested(self, name: str, signal: type, messages: list[dict[str, Any]],
+                       t: int) -> None:  # fmt: skip
+        """The per-agent signal ``name`` of nested messages, one per agent (as dicts)."""
+        if self.swarm_topics:
+            self._nested(f"/swarm/{name}", sig.swarm_signal(signal), {
+                "agents": [{"agent": i, **m} for i, m in enumerate(messages)]}, t)
+            return
+        for topic, message in zip(self.topics[name], messages, strict=True):
+            self._nested(topic, signal, message, t)
 
     def _nested(self, topic: str, signal: type, message: dict[str, Any], t: int) -> None:
         """One message of ``signal`` (a dataclass of cosim.log.topics), given as the dict of

@@ -21,8 +21,8 @@ import numpy as np
 
 __all__ = ["schema", "names", "records", "command_signal", "Truth", "GpsFix", "Compass",
            "Centroid", "Estimate", "FusedEstimate", "EstimateError", "WindEstimate",
-           "CentroidEstimate", "Avoidance", "SwarmMetrics", "Spread", "SwarmTruth",
-           "SwarmEstimateError", "XY", "Offset", "Relative", "Belief",
+           "CentroidEstimate", "Avoidance", "SwarmMetrics", "Spread", "TruthStats",
+           "EstimateErrorStats", "swarm_signal", "XY", "Offset", "Relative", "Belief",
            "Beliefs", "Link", "Graph", "Guidance"]  # fmt: skip
 
 #: JSON-schema types of the scalar annotations a signal may use
@@ -80,6 +80,22 @@ def records(signal: type, rows: Any) -> list[dict[str, Any]]:
             row[j] = cast(row[j])
         out.append(dict(zip(keys, row, strict=True)))
     return out
+
+
+@functools.cache
+def swarm_signal(signal: type) -> type:
+    """The swarm topic of a per-agent ``signal`` (``/swarm/<name>`` in a large swarm): one
+    message per step, ``agents``: a list of the signal's messages, each with its ``agent``
+    index first (``/swarm/truth.agents[7].z``, or ``.agents[:]{agent==7}.z`` where only some
+    agents have one, as for the GPS)."""
+    item = make_dataclass(f"{signal.__name__}Of", [("agent", int)] + [
+        (f.name, typing.get_type_hints(signal)[f.name]) for f in fields(signal)], frozen=True)
+    item.__module__ = __name__
+    title = getattr(signal, "TITLE", f"cosim.{signal.__name__}")
+    cls = make_dataclass(f"Swarm{signal.__name__}", [("agents", list[item])], frozen=True,
+                         namespace={"TITLE": f"{title}.swarm"})  # fmt: skip
+    cls.__module__ = __name__
+    return cls
 
 
 @functools.cache
@@ -232,7 +248,7 @@ class Spread:
 
 
 @dataclass(frozen=True)
-class SwarmTruth:
+class TruthStats:
     """``/swarm/truth_stats``: the altitude (m) and vertical speed (m/s) over the agents, for plots
     of swarms too large for one series per agent."""
 
@@ -241,7 +257,7 @@ class SwarmTruth:
 
 
 @dataclass(frozen=True)
-class SwarmEstimateError:
+class EstimateErrorStats:
     """``/swarm/estimate_error_stats``: the agents' own-position errors (m, fused estimate against
     the truth) over the swarm."""
 

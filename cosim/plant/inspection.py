@@ -268,7 +268,7 @@ def summarize_log(path: str | Path) -> str:
         lines.append(f"    {signal:<22} {len(rows):>5} {sum(n for n, _ in rows):>9} "
                      f"{size:>12} {100 * size / total:>5.1f} %")  # fmt: skip
     lines.append("  swarm topics (messages, bytes, share):")
-    lines += [f"    {t:<22} {n:>15} {b:>12} {100 * b / total:>5.1f} %"
+    lines += [f"    {t:<28} {n:>9} {b:>12} {100 * b / total:>5.1f} %"
               for t, n, b in sorted(swarm)]  # fmt: skip
     if last is not None:
         final = json.loads(last.data)

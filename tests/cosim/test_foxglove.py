@@ -232,3 +232,44 @@ def test_scene_layers_are_decimated_each_on_its_own(tmp_path):
     with pytest.raises(ValueError, match="unknown layer"):
         SceneLayers(["chute_00"], canopy_radius_m=5.0, target_xy=(0, 0),
                     decimation={"clouds": 2})  # fmt: skip
+
+
+def test_a_large_swarm_s_topics_hold_every_agent_s_messages(tmp_path, full_log):
+    """The same run logged with per-agent topics and with swarm topics (per_agent_topics = 0):
+    /swarm/<signal>.agents[i] is /chute_0i/<signal>, message by message; the layout plots
+    one agent by its swarm path; the map keeps its per-agent fixes."""
+    swarm_log = _run(tmp_path, "swarm", "record.per_agent_topics=0")
+    per_agent: dict[tuple[str, int], dict] = {}
+    for _, channel, message in _messages(full_log):
+        if channel.topic.startswith("/chute_") and channel.message_encoding == "json":
+            per_agent[channel.topic, message.log_time] = json.loads(message.data)
+    compared = set()
+    topics = set()
+    for _, channel, message in _messages(swarm_log):
+        topics.add(channel.topic)
+        if channel.topic.startswith("/swarm/") and channel.message_encoding == "json":
+            decoded = json.loads(message.data)
+            if "agents" not in decoded:
+                continue
+            signal = channel.topic.split("/")[2]
+            for item in decoded["agents"]:
+                item = dict(item)
+                i = item.pop("agent")
+                assert item == per_agent[agent_topic(i, signal), message.log_time]
+                compared.add(signal)
+    assert {"truth", "command", "gps", "relative", "estimate", "beliefs", "guidance",
+            "avoidance", "wind"} <= compared  # fmt: skip
+    assert not any(t.startswith("/chute_") and not t.endswith(("/location", "/gps_fix"))
+                   for t in topics)  # fmt: skip
+    layout = json.loads(layout_path(swarm_log).read_text())
+    values = [s["value"] for s in layout["configById"]["Plot!altitude"]["paths"]]
+    assert values == [f"/swarm/truth.agents[{i}].z" for i in range(3)]
+    referenced, paths = _referenced(layout)
+    assert referenced <= topics
+    last = {}
+    for _, channel, message in _messages(swarm_log):
+        if channel.message_encoding == "json":
+            last[channel.topic] = json.loads(message.data)
+    for path in paths:
+        topic, fields = re.match(r"(/[^.]+)(\..*)", path).groups()
+        _resolve(last[topic], fields)

@@ -138,6 +138,32 @@ def test_the_log_carries_the_dataclass_schemas_and_fields(tmp_path) -> None:
 
 
 @pytest.mark.slow
+def test_a_300_agent_log_loads_in_foxglove_on_under_100_channels(tmp_path) -> None:
+    """Above [record] per_agent_topics (50) every per-agent signal is one /swarm/<signal>
+    topic: 300 agents, every schema loadable, every message of its schema's shape, and the
+    channel count under 100."""
+    s = load_scenario(ROOT / "scenarios" / "paper_unicycle_13.toml",
+                      ["run.end_s=10", "swarm.count=300", "swarm.spread_m=[2000.0, 2000.0, 500.0]",
+                       "record.writer=inline"])  # fmt: skip
+    log = run(s, log_path=tmp_path / "big.mcap").log_path
+    assert foxglove_jsonschema.log_problems(log) == {}
+    with log.open("rb") as f:
+        reader = make_reader(f)
+        summary = reader.get_summary()
+        assert len(summary.channels) < 100
+        schemas = {c.topic: json.loads(summary.schemas[c.schema_id].data)
+                   for c in summary.channels.values() if c.message_encoding == "json"}
+        last = {}
+        for _, channel, message in reader.iter_messages(topics=list(schemas)):
+            last[channel.topic] = json.loads(message.data)
+    for topic, message in last.items():
+        assert foxglove_jsonschema.mismatches(message, schemas[topic]) == [], topic
+    truth = last["/swarm/truth"]["agents"]
+    assert [a["agent"] for a in truth] == list(range(300))
+    assert not any(t.startswith("/chute_") and t.endswith("/truth") for t in schemas)
+
+
+@pytest.mark.slow
 @pytest.mark.parametrize("name", ["quick", "paper_unicycle_13", "crossing_13"])
 def test_every_json_topic_of_a_log_loads_in_foxglove(tmp_path, name) -> None:
     """No schema of the log breaks a rule of Foxglove's loader, and the last message of every
