@@ -439,6 +439,10 @@ class RecordSection(_Section):
         50, description="up to this many agents, every agent has its own topics "
         "(/chute_XX/truth, ...); above, each per-agent signal is one /swarm/<signal> topic "
         "holding all agents (/swarm/truth.agents[7].z), so the log keeps under 100 channels")
+    scene_detail_agents: Annotated[int, Field(ge=0)] = Field(
+        50, description="the 3D scene draws the trail, cell, cone and ellipse of the first this "
+        "many agents (every canopy and label whatever the count): they are most of a large "
+        "swarm's log")
     plot_series: Annotated[int, Field(ge=1)] = Field(
         16, description="per-agent series in a plot of the layout at most; a larger swarm is "
         "plotted as its min / mean / max")

@@ -156,6 +156,8 @@ class SceneLayers:
             self.decimation[layer] = k
         self.drawn: dict[str, list[str]] = {layer: [] for layer in LAYERS}
         self.calls = 0
+        #: the trails are drawn for the first ``detail`` agents
+        self.detail = len(self.names)
 
     def due(self, layer: str) -> bool:
         """Whether ``layer`` is written at this call of :meth:`updates`."""
@@ -188,7 +190,7 @@ class SceneLayers:
                             for name in self.names]  # fmt: skip
             elif layer == "trails":
                 entities = []
-                for i, name in enumerate(self.names):
+                for i, name in enumerate(self.names[: self.detail]):
                     color = _color_bytes((*PHASE_COLORS[int(phases[i])][:3], _TRAIL_ALPHA))
                     body = _line_bytes(_points_bytes(trails[i, :trail_count]), color, _LINE_STRIP)
                     entities.append((f"{name}/trail", _entity_bytes(head, f"{name}/trail", body)))

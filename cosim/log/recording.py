@@ -145,6 +145,7 @@ class LogSetup:
     plot_series: int = 16  # per-agent series in a plot at most; beyond, the swarm's spread
     #: above this many agents, the per-agent signals go to /swarm/<signal> topics
     per_agent_topics: int = 50
+    scene_detail_agents: int = 50  # the agents with a trail, cell, cone and ellipse drawn
     gps_sigma_m: float = 0.0  # the GPS σ per axis: the covariance of the map's GPS fixes
 
     @classmethod
@@ -174,6 +175,7 @@ class LogSetup:
             near_miss_m=float(s.avoidance.near_miss_m), plot_series=s.record.plot_series,
             gps_sigma_m=float(s.sensors.gps.sigma_m),
             per_agent_topics=s.record.per_agent_topics,
+            scene_detail_agents=s.record.scene_detail_agents,
             release_m=tuple(float(v) for v in s.swarm.release_m),
             spread_m=tuple(float(v) for v in s.swarm.spread_m),
             canopy_radius_m=info.model.body_radius_m, kappa=info.model.kappa,
@@ -349,8 +351,11 @@ class LogWriter:
         self.swarm_topics = n > setup.per_agent_topics
         #: the agents whose positions and GPS fixes go on the map (LocationFix per agent)
         self.on_map = list(range(n if not self.swarm_topics else min(n, setup.plot_series)))
+        #: the agents whose trail, cell, cone and ellipse the 3D scene draws (the first ones)
+        self.detail = min(n, setup.scene_detail_agents)
         self.layers = SceneLayers(self.names, canopy_radius_m=setup.canopy_radius_m,
                                   target_xy=setup.target, decimation=setup.scene_decimation)
+        self.layers.detail = self.detail
         self.topics = {
             name: [agent_topic(i, name, n) for i in range(n)]
             for name in ("truth", "command", "gps", "compass", "relative", "location",
@@ -427,11 +432,13 @@ class LogWriter:
             self_post = np.einsum("iik->ik", b.mean)
             self._write_estimates(rec, t, truth, b, self_post)
             if "scene" in self.groups:
-                rings = ellipse_rings(self_post, b.self_post_cov[:, :2, :2], self.setup.kappa, 24)
+                k = self.detail
+                rings = ellipse_rings(self_post[:k], b.self_post_cov[:k, :2, :2],
+                                      self.setup.kappa, 24)  # fmt: skip
                 extra = [
                     (f"{name}/ellipse",
                      line_entity_bytes(f"{name}/ellipse", t, ring, ELLIPSE_COLOR))
-                    for name, ring in zip(self.names, rings, strict=True)
+                    for name, ring in zip(self.names[:k], rings, strict=True)
                 ]  # fmt: skip
         if record.avoidance is not None:
             extra += self._write_avoidance(rec, t, truth, record.avoidance)
@@ -488,14 +495,15 @@ class LogWriter:
             if len(xy) >= 3:
                 x, y = xy[:, 0], xy[:, 1]
                 areas[i] = 0.5 * abs(np.dot(x, np.roll(y, 1)) - np.dot(y, np.roll(x, 1)))
-                if "scene" in self.groups and truth[i, PHASE] == OPEN:  # not once landed
+                if "scene" in self.groups and truth[i, PHASE] == OPEN and i < self.detail:
                     ring = np.vstack([xy, xy[:1]])
                     pts = np.column_stack([ring, np.full(len(ring), truth[i, 2])])
                     entities.append(
                         (f"{name}/cell", line_entity_bytes(f"{name}/cell", t, pts, CELL_COLOR))
                     )
             cone = a.cone_xy[cone_starts[i] : cone_starts[i + 1]]
-            if len(cone) >= 3 and "scene" in self.groups and truth[i, PHASE] == OPEN:
+            if (len(cone) >= 3 and "scene" in self.groups and truth[i, PHASE] == OPEN
+                    and i < self.detail):  # not once landed
                 ring = np.vstack([cone, cone[:1]])
                 pts = np.column_stack([ring, np.full(len(ring), truth[i, 2])])
                 entities.append(
