@@ -207,6 +207,8 @@ class SceneLayers:
                 entities = [("links", _entity_bytes(head, "links", body))]
             else:
                 entities = list(extra.get(layer, ()))
+                if not entities and not self.drawn[layer]:
+                    continue  # nothing to draw, nothing to delete: no message (nor topic)
             out.append((LAYER_TOPICS[layer], self._update(layer, t_ns, entities)))
         self.calls += 1
         return out

@@ -220,13 +220,14 @@ def test_the_camera_looks_at_the_release_box_and_the_target():
 def test_scene_layers_are_decimated_each_on_its_own(tmp_path):
     log = _run(tmp_path, "dec", "record.scene_decimation.trails=5",
                "record.scene_decimation.cells=2")
-    counts: dict[str, int] = defaultdict(int)
-    for _, channel, _ in _messages(log, list(LAYER_TOPICS.values())):
-        counts[channel.topic] += 1
-    full = counts["/swarm/scene"]
-    assert counts["/swarm/scene/trails"] == -(-full // 5)
-    assert counts["/swarm/scene/cells"] == -(-full // 2)
-    assert counts["/swarm/scene/cones"] == full
+    times: dict[str, list[int]] = defaultdict(list)
+    for _, channel, message in _messages(log, list(LAYER_TOPICS.values())):
+        times[channel.topic].append(message.log_time // 1_000_000_000)  # step_s = 1
+    full = len(times["/swarm/scene"])
+    assert times["/swarm/scene/trails"] == list(range(0, full, 5))
+    cells, cones = times["/swarm/scene/cells"], times["/swarm/scene/cones"]
+    assert cells and all(k % 2 == 0 for k in cells)  # drawn from the canopy's opening on
+    assert abs(len(cells) - len(cones) / 2) <= 2  # every other step of the cones' own
     with pytest.raises(ScenarioError, match="scene_decimation"):
         load_scenario(QUICK, ["record.scene_decimation.clouds=2"])
     with pytest.raises(ValueError, match="unknown layer"):

@@ -49,8 +49,11 @@ def _json_by_time(path: Path, signal: str) -> dict[int, list[dict]]:
 
 
 def _scenes(path: Path) -> list[tuple[int, dict[str, SceneEntity]]]:
-    return [(t, {e.id: e for e in SceneUpdate.FromString(data).entities})
-            for _, t, data in _messages(path, scene.SCENE_TOPIC)]  # fmt: skip
+    """Per log time, the entities of every scene layer (/swarm/scene and /swarm/scene/...)."""
+    by_time: dict[int, dict[str, SceneEntity]] = {}
+    for _, t, data in _messages(path, scene.SCENE_TOPIC):
+        by_time.setdefault(t, {}).update({e.id: e for e in SceneUpdate.FromString(data).entities})
+    return sorted(by_time.items())
 
 
 @pytest.fixture(scope="module")
@@ -126,9 +129,10 @@ def test_scene_has_the_true_centroid_track_and_the_desired_centroid(logs):
 def test_process_and_inline_logs_hold_the_same_guidance(logs):
     _, paths = logs
     process, inline = _messages(paths["process"]), _messages(paths["inline"])
-    guidance = [m for m in inline if m[0].endswith("/guidance")]
+    guidance = [m for m in inline if m[0].startswith("/chute_") and m[0].endswith("/guidance")]
     assert len(guidance) == 41 * N
-    assert [m for m in process if m[0].endswith("/guidance")] == guidance
+    assert [m for m in process
+            if m[0].startswith("/chute_") and m[0].endswith("/guidance")] == guidance
     assert process == inline
     assert paths["process"].read_bytes() == paths["inline"].read_bytes()
 
