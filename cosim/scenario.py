@@ -420,6 +420,8 @@ MOVED = {("lowlevel", k): f"onboard.{k}" for k in ("sink_open_mps", "sink_min_mp
                                                     "omega_max_radps")}  # fmt: skip
 
 
+SceneLayer = Literal["canopies", "labels", "trails", "links", "cells", "cones", "ellipses",
+                     "guidance"]
 TopicGroup = Literal[
     "truth",
     "commands",
@@ -442,6 +444,21 @@ class RecordSection(_Section):
     ]  # fmt: skip
     decimation: Annotated[int, Field(ge=1)] = Field(1, description="record every k-th step")
     trail_s: NonNegative = Field(60.0, description="length of the trails in the 3D scene")
+    per_agent_topics: Annotated[int, Field(ge=0)] = Field(
+        50, description="up to this many agents, every agent has its own topics "
+        "(/chute_XX/truth, ...); above, each per-agent signal is one /swarm/<signal> topic "
+        "holding all agents (/swarm/truth.agents[7].z), so the log keeps under 100 channels")
+    scene_detail_agents: Annotated[int, Field(ge=0)] = Field(
+        50, description="the 3D scene draws the trail, cell, cone and ellipse of the first this "
+        "many agents (every canopy and label whatever the count): they are most of a large "
+        "swarm's log")
+    plot_series: Annotated[int, Field(ge=1)] = Field(
+        16, description="per-agent series in a plot of the layout at most; a larger swarm is "
+        "plotted as its min / mean / max")
+    scene_decimation: dict[SceneLayer, Annotated[int, Field(ge=1)]] = Field(
+        default_factory=dict,
+        description="scene layer -> k: write that layer of the 3D scene every k-th recorded "
+        "step (canopies, labels, trails, links, cells, cones, ellipses, guidance; default 1)")
     writer: Literal["process", "inline"] = Field(
         "process",
         description='"process" records in a child process (the run uses a second core); '

@@ -49,7 +49,7 @@ import signal
 import sys
 import traceback
 from collections.abc import Sequence
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from importlib import metadata
 from multiprocessing.connection import Connection
 from pathlib import Path
@@ -61,17 +61,15 @@ from foxglove_schemas_protobuf.LocationFix_pb2 import LocationFix
 from foxglove_schemas_protobuf.SceneUpdate_pb2 import SceneUpdate
 
 from .. import __version__
-from ..plant.contract import HEADING, KIND_INPUTS, LANDED, PHASE, POS
+from ..plant.contract import HEADING, KIND_INPUTS, LANDED, OPEN, PHASE, POS
 from ..world.landing import landing_errors
 from . import topics as sig
+from .layers import SceneLayers
 from .recorder import Recorder, write_layout
 from .scene import (
-    CENTROID_COLOR,
-    CENTROID_TRACK_ID,
     DESIRED_CENTROID_COLOR,
     DESIRED_CENTROID_ID,
     EVENTS_TOPIC,
-    SCENE_TOPIC,
     TRANSFORMS_TOPIC,
     agent_name,
     agent_topic,
@@ -81,7 +79,6 @@ from .scene import (
     line_entity_bytes,
     location_fixes_bytes,
     log_message,
-    scene_update_bytes,
 )
 
 if TYPE_CHECKING:
@@ -139,6 +136,17 @@ class LogSetup:
     #: (2,) m/s the [wind] mean, when the agents estimate the wind (/chute_XX/wind); else None
     mean_wind: tuple[float, float] | None = None
     live: tuple[str, int] | None = None  # (host, port) of the live view's WebSocket server
+    #: layer -> k: that scene layer is written every k-th recorded step (cosim.log.layers)
+    scene_decimation: dict[str, int] = field(default_factory=dict)
+    near_miss_m: float = 5.0  # the safety monitor's near-miss margin ([avoidance] near_miss_m)
+    #: the 3D view of the layout: the release box's centre and size (m) and the target
+    release_m: tuple[float, float, float] = (0.0, 0.0, 0.0)
+    spread_m: tuple[float, float, float] = (0.0, 0.0, 0.0)
+    plot_series: int = 16  # per-agent series in a plot at most; beyond, the swarm's spread
+    #: above this many agents, the per-agent signals go to /swarm/<signal> topics
+    per_agent_topics: int = 50
+    scene_detail_agents: int = 50  # the agents with a trail, cell, cone and ellipse drawn
+    gps_sigma_m: float = 0.0  # the GPS σ per axis: the covariance of the map's GPS fixes
 
     @classmethod
     def of(cls, info: RunInfo, path: Path | None, scenario_text: str | None,
@@ -163,6 +171,13 @@ class LogSetup:
                        if s.localization.enabled and s.localization.estimate_wind else None),
             origin=tuple(s.swarm.origin_lla), target=tuple(float(v) for v in s.swarm.target_m),
             trail_len=max(1, round(s.record.trail_s / s.run.step_s / decimation)),
+            scene_decimation=dict(s.record.scene_decimation),
+            near_miss_m=float(s.avoidance.near_miss_m), plot_series=s.record.plot_series,
+            gps_sigma_m=float(s.sensors.gps.sigma_m),
+            per_agent_topics=s.record.per_agent_topics,
+            scene_detail_agents=s.record.scene_detail_agents,
+            release_m=tuple(float(v) for v in s.swarm.release_m),
+            spread_m=tuple(float(v) for v in s.swarm.spread_m),
             canopy_radius_m=info.model.body_radius_m, kappa=info.model.kappa,
             run_metadata=run_meta, onboard_metadata=info.model_report.metadata(),
             fmu_versions=dict(info.fmu),
@@ -331,11 +346,21 @@ class LogWriter:
         self.trail = np.empty((n + 1, setup.trail_len, 3))
         self.trail_count = 0
         self.canopy_radius_m = setup.canopy_radius_m
-        self.names = [agent_name(i) for i in range(n)]
+        self.names = [agent_name(i, n) for i in range(n)]
+        #: a large swarm: its per-agent signals on /swarm/<signal> topics (one message a step)
+        self.swarm_topics = n > setup.per_agent_topics
+        #: the agents whose positions and GPS fixes go on the map (LocationFix per agent)
+        self.on_map = list(range(n if not self.swarm_topics else min(n, setup.plot_series)))
+        #: the agents whose trail, cell, cone and ellipse the 3D scene draws (the first ones)
+        self.detail = min(n, setup.scene_detail_agents)
+        self.layers = SceneLayers(self.names, canopy_radius_m=setup.canopy_radius_m,
+                                  target_xy=setup.target, decimation=setup.scene_decimation)
+        self.layers.detail = self.detail
         self.topics = {
-            name: [agent_topic(i, name) for i in range(n)]
+            name: [agent_topic(i, name, n) for i in range(n)]
             for name in ("truth", "command", "gps", "compass", "relative", "location",
                            "estimate", "estimate_fused", "estimate_error", "beliefs", "wind",
+                           "gps_fix",
                            "centroid_estimate", "avoidance", "guidance")
         }  # fmt: skip
         self.t_ns = 0  # time of the last record written
@@ -358,12 +383,14 @@ class LogWriter:
         rec = self.recorder
         t = record.t_ns
         self.t_ns = t
-        for level, text, _agent in record.events:
-            rec.write_proto(EVENTS_TOPIC, log_message(t, level, text, "cosim"), t)
+        names = self.names
+        for level, text, agent in record.events:  # named by the agent's topic prefix
+            who = "cosim" if agent is None else names[agent]
+            rec.write_proto(EVENTS_TOPIC, log_message(t, level, text, who), t)
         for kind, i, j in record.encounters:
             level = "ERROR" if kind == "collision" else "WARNING"
-            text = f"{kind.replace('_', ' ')}: chute_{i:02d} and chute_{j:02d}"
-            rec.write_proto(EVENTS_TOPIC, log_message(t, level, text, "safety"), t)
+            text = f"{kind.replace('_', ' ')}: {names[i]} and {names[j]}"
+            rec.write_proto(EVENTS_TOPIC, log_message(t, level, text, names[i]), t)
         if record.k % self.decimation:
             return
         n = self.n
@@ -374,32 +401,44 @@ class LogWriter:
         self._append_trail(pos, centroid)
         topics = self.topics
         if "truth" in self.groups:
-            self._rows(topics["truth"], sig.Truth, truth, t)
+            self._rows("truth", sig.Truth, truth, t)
+            self._one("/swarm/truth_stats",
+                      sig.TruthStats(_spread(pos[:, 2]), _spread(truth[:, 5])), t)
         if "commands" in self.groups:
-            self._rows(topics["command"], self.command_signal,
+            self._rows("command", self.command_signal,
                        np.hstack([record.commands, record.wind]), t)
         if "sensors" in self.groups:
             valid = np.flatnonzero(record.gps_valid).tolist()
-            self._rows([topics["gps"][i] for i in valid], sig.GpsFix, record.gps[valid], t)
-            self._rows(topics["compass"], sig.Compass, record.compass[:, None], t)
+            self._rows("gps", sig.GpsFix, record.gps[valid], t, agents=valid)
+            if valid:  # the fixes on the map, with their covariance
+                var = self.setup.gps_sigma_m ** 2
+                fixes = location_fixes_bytes(
+                    t, self.origin, record.gps[valid], [self.names[i] for i in valid],
+                    position_covariances=np.broadcast_to(np.eye(3) * var, (len(valid), 3, 3)))
+                for i, fix in zip(valid, fixes, strict=True):
+                    if i < len(self.on_map):
+                        rec.write_proto_bytes(topics["gps_fix"][i], LocationFix, fix, t)
+            self._rows("compass", sig.Compass, record.compass[:, None], t)
             measured: list[list[dict[str, Any]]] = [[] for _ in range(self.n)]
             pairs = record.rel_pairs
             rows = np.column_stack([pairs[:, 1], record.rel_offset]) if len(pairs) else ()
             for i, m in zip(pairs[:, 0].tolist(), sig.records(sig.Offset, rows), strict=True):
                 measured[i].append(m)
-            for i, topic in enumerate(topics["relative"]):
-                self._nested(topic, sig.Relative, {"measurements": measured[i]}, t)
+            self._agents_nested("relative", sig.Relative,
+                                [{"measurements": m} for m in measured], t)
         extra: list[tuple[str, bytes]] = []  # scene entities besides canopies, trails, links
         b = record.beliefs
         if b is not None:  # recorded only with the "estimates" group
             self_post = np.einsum("iik->ik", b.mean)
             self._write_estimates(rec, t, truth, b, self_post)
             if "scene" in self.groups:
-                rings = ellipse_rings(self_post, b.self_post_cov[:, :2, :2], self.setup.kappa, 24)
+                k = self.detail
+                rings = ellipse_rings(self_post[:k], b.self_post_cov[:k, :2, :2],
+                                      self.setup.kappa, 24)  # fmt: skip
                 extra = [
                     (f"{name}/ellipse",
                      line_entity_bytes(f"{name}/ellipse", t, ring, ELLIPSE_COLOR))
-                    for name, ring in zip(self.names, rings, strict=True)
+                    for name, ring in zip(self.names[:k], rings, strict=True)
                 ]  # fmt: skip
         if record.avoidance is not None:
             extra += self._write_avoidance(rec, t, truth, record.avoidance)
@@ -415,29 +454,31 @@ class LogWriter:
             min_sep, collisions, near_misses = record.safety
             landed = truth[:, PHASE] == LANDED
             centroid_error, rms = landing_errors(pos[:, :2], landed, self.target_xy)
+            now = math.inf
+            if n >= 2:
+                from scipy.spatial import cKDTree
+
+                now = float(cKDTree(pos).query(pos, k=2)[0][:, 1].min())
+            body = 2.0 * self.canopy_radius_m
             self._one("/swarm/metrics", sig.SwarmMetrics(
                 int(np.count_nonzero(landed)), min_sep, collisions, near_misses,
-                centroid_error, rms), t)  # fmt: skip
+                centroid_error, rms, now, body, body + self.setup.near_miss_m), t)  # fmt: skip
         if "scene" in self.groups:
-            track = self.trail[n, : self.trail_count]
-            extra.append(
-                (CENTROID_TRACK_ID, line_entity_bytes(CENTROID_TRACK_ID, t, track, CENTROID_COLOR))
-            )
-            scene = scene_update_bytes(
-                t,
-                pos,
-                truth[:, PHASE].astype(int),
-                self.trail[:n, : self.trail_count],
-                self.target,
-                record.links,
-                canopy_radius_m=self.canopy_radius_m,
-                extra_entity_bytes=extra,
-            )
-            rec.write_proto_bytes(SCENE_TOPIC, SceneUpdate, scene, t)
+            layers: dict[str, list[tuple[str, bytes]]] = {}
+            for entity_id, data in extra:
+                layer = {"cell": "cells", "cone": "cones", "ellipse": "ellipses"}.get(
+                    entity_id.rsplit("/", 1)[-1], "guidance")
+                layers.setdefault(layer, []).append((entity_id, data))
+            link_points = pos[np.asarray(record.links, dtype=np.intp).reshape(-1)]
+            for topic, data in self.layers.updates(
+                    t, truth[:, PHASE].astype(int), self.trail[:n], self.trail_count,
+                    self.trail[n, : self.trail_count], link_points, layers):
+                rec.write_proto_bytes(topic, SceneUpdate, data, t)
             rec.write_proto_bytes(TRANSFORMS_TOPIC, FrameTransforms,
                                   frame_transforms_bytes(t, pos, truth[:, HEADING]), t)  # fmt: skip
-            fixes = location_fixes_bytes(t, self.origin, pos, self.names)
-            for topic, fix in zip(topics["location"], fixes, strict=True):
+            shown = self.on_map
+            fixes = location_fixes_bytes(t, self.origin, pos[shown], self.names[: len(shown)])
+            for topic, fix in zip(topics["location"], fixes, strict=False):
                 rec.write_proto_bytes(topic, LocationFix, fix, t)
 
     def _write_avoidance(self, rec: Recorder, t: int, truth: np.ndarray, a: AvoidanceRecord
@@ -454,21 +495,22 @@ class LogWriter:
             if len(xy) >= 3:
                 x, y = xy[:, 0], xy[:, 1]
                 areas[i] = 0.5 * abs(np.dot(x, np.roll(y, 1)) - np.dot(y, np.roll(x, 1)))
-                if "scene" in self.groups:
+                if "scene" in self.groups and truth[i, PHASE] == OPEN and i < self.detail:
                     ring = np.vstack([xy, xy[:1]])
                     pts = np.column_stack([ring, np.full(len(ring), truth[i, 2])])
                     entities.append(
                         (f"{name}/cell", line_entity_bytes(f"{name}/cell", t, pts, CELL_COLOR))
                     )
             cone = a.cone_xy[cone_starts[i] : cone_starts[i + 1]]
-            if len(cone) >= 3 and "scene" in self.groups:
+            if (len(cone) >= 3 and "scene" in self.groups and truth[i, PHASE] == OPEN
+                    and i < self.detail):  # not once landed
                 ring = np.vstack([cone, cone[:1]])
                 pts = np.column_stack([ring, np.full(len(ring), truth[i, 2])])
                 entities.append(
                     (f"{name}/cone", line_entity_bytes(f"{name}/cone", t, pts, CONE_COLOR))
                 )
         rows = np.column_stack([a.z_min, a.centroids, a.goals, a.emergency.astype(float), areas])
-        self._rows(self.topics["avoidance"], sig.Avoidance, rows, t)
+        self._rows("avoidance", sig.Avoidance, rows, t)
         return entities
 
     def _write_guidance(self, rec: Recorder, t: int, g: GuidanceRecord, z: float
@@ -479,15 +521,13 @@ class LogWriter:
         rows = zip(*xy, g.guided.tolist(), g.gain.tolist(), g.horizon_steps.tolist(),
                    g.weight.tolist(), g.iterations.tolist(), g.ik_error_m.tolist(),
                    g.share.tolist(), strict=True)  # fmt: skip
-        for topic, (c, c_d, goal, u, guided, gain, steps, w, its, err, share) in zip(
-            self.topics["guidance"], rows, strict=True
-        ):
-            self._nested(topic, sig.Guidance, {
-                "mode": g.mode, "guided": guided, "centroid": {"x": c[0], "y": c[1]},
-                "desired_centroid": {"x": c_d[0], "y": c_d[1]},
-                "ik_target": {"x": goal[0], "y": goal[1]}, "input": {"x": u[0], "y": u[1]},
-                "gain": gain, "horizon_steps": steps, "postural_weight": w,
-                "ik_iterations": its, "ik_error_m": err, "airborne_share": share}, t)  # fmt: skip
+        self._agents_nested("guidance", sig.Guidance, [{
+            "mode": g.mode, "guided": guided, "centroid": {"x": c[0], "y": c[1]},
+            "desired_centroid": {"x": c_d[0], "y": c_d[1]},
+            "ik_target": {"x": goal[0], "y": goal[1]}, "input": {"x": u[0], "y": u[1]},
+            "gain": gain, "horizon_steps": steps, "postural_weight": w,
+            "ik_iterations": its, "ik_error_m": err, "airborne_share": share}
+            for c, c_d, goal, u, guided, gain, steps, w, its, err, share in rows], t)  # fmt: skip
         if "scene" not in self.groups:
             return []
         center = None
@@ -503,39 +543,65 @@ class LogWriter:
         """Per agent: the KF/EKF estimate before consensus (with σ and NIS; -1: no update),
         the fused own estimate ``post``, its error against the truth, the beliefs about the
         others and the centroid estimate."""
-        topics = self.topics
         sig_pre = np.sqrt(np.diagonal(b.self_pre_cov, axis1=1, axis2=2))
         nis = np.column_stack([b.gps_nis, b.compass_nis])
         nis = np.where(np.isfinite(nis), nis, -1.0)
-        self._rows(topics["estimate"], sig.Estimate,
+        self._rows("estimate", sig.Estimate,
                    np.hstack([b.self_pre, b.heading[:, None], sig_pre, nis]), t)
         sig_post = np.sqrt(np.diagonal(b.self_post_cov, axis1=1, axis2=2))
-        self._rows(topics["estimate_fused"], sig.FusedEstimate, np.hstack([post, sig_post]), t)
+        self._rows("estimate_fused", sig.FusedEstimate, np.hstack([post, sig_post]), t)
         err = post - truth[:, POS]
         err_pre = np.linalg.norm(b.self_pre - truth[:, POS], axis=1)
         errors = np.column_stack([np.hypot(err[:, 0], err[:, 1]), np.abs(err[:, 2]),
                                   np.linalg.norm(err, axis=1), err_pre])  # fmt: skip
-        self._rows(topics["estimate_error"], sig.EstimateError, errors, t)
+        self._rows("estimate_error", sig.EstimateError, errors, t)
+        self._one("/swarm/estimate_error_stats",
+                  sig.EstimateErrorStats(_spread(errors[:, 0]), _spread(errors[:, 1])), t)
         c = b.centroid
         c_err = np.hypot(c[:, 0] - self.target[0], c[:, 1] - self.target[1])
-        self._rows(topics["centroid_estimate"], sig.CentroidEstimate,
+        self._rows("centroid_estimate", sig.CentroidEstimate,
                    np.column_stack([c, c_err]), t)
         if b.wind is not None:
             error = np.hypot(*(b.wind - np.asarray(self.setup.mean_wind)).T)
-            self._rows(topics["wind"], sig.WindEstimate,
+            self._rows("wind", sig.WindEstimate,
                        np.column_stack([b.wind, b.wind_sigma, b.plant_wind, error]), t)
         sigma = np.sqrt(np.clip(b.cov_diag, 0.0, None))
-        for i, topic in enumerate(topics["beliefs"]):
+        messages = []
+        for i in range(self.n):
             js = np.flatnonzero(b.known[i])
             js = js[js != i]
             others = sig.records(sig.Belief, np.column_stack([js, b.mean[i, js], sigma[i, js]]))
-            self._nested(topic, sig.Beliefs, {"others": others}, t)
+            messages.append({"others": others})
+        self._agents_nested("beliefs", sig.Beliefs, messages, t)
 
-    def _rows(self, topics: Sequence[str], signal: type, rows: np.ndarray, t: int) -> None:
-        """One message of ``signal`` (a dataclass of cosim.log.topics) per row of ``rows``, the
-        columns in the signal's field order, to each topic."""
+    def _rows(self, name: str, signal: type, rows: np.ndarray, t: int,
+              agents: Sequence[int] | None = None) -> None:  # fmt: skip
+        """The per-agent signal ``name``: one message of ``signal`` (a dataclass of
+        cosim.log.topics) per row of ``rows`` (the columns in the signal's field order), for
+        the agents ``agents`` (default all, in order), to each agent's topic; in a large swarm
+        one message of them all on ``/swarm/<name>`` (:func:`cosim.log.topics.swarm_signal`)."""
+        if self.swarm_topics:
+            index = range(self.n) if agents is None else agents
+            items = sig.records(signal, rows)
+            self._nested(f"/swarm/{name}", sig.swarm_signal(signal), {
+                "agents": [{"agent": int(i), **m} for i, m in zip(index, items, strict=True)]},
+                t)  # fmt: skip
+            return
+        topics = self.topics[name]
+        if agents is not None:
+            topics = [topics[i] for i in agents]
         schema = sig.schema(signal)
         self.recorder.write_json_rows(topics, schema["title"], schema, sig.names(signal), rows, t)
+
+    def _agents_nested(self, name: str, signal: type, messages: list[dict[str, Any]],
+                       t: int) -> None:  # fmt: skip
+        """The per-agent signal ``name`` of nested messages, one per agent (as dicts)."""
+        if self.swarm_topics:
+            self._nested(f"/swarm/{name}", sig.swarm_signal(signal), {
+                "agents": [{"agent": i, **m} for i, m in enumerate(messages)]}, t)
+            return
+        for topic, message in zip(self.topics[name], messages, strict=True):
+            self._nested(topic, signal, message, t)
 
     def _nested(self, topic: str, signal: type, message: dict[str, Any], t: int) -> None:
         """One message of ``signal`` (a dataclass of cosim.log.topics), given as the dict of
@@ -574,6 +640,10 @@ class LogWriter:
         finally:
             counts = rec.abort(error or status)
         return counts
+
+
+def _spread(values: np.ndarray) -> sig.Spread:
+    return sig.Spread(float(values.min()), float(values.mean()), float(values.max()))
 
 
 # ---------------------------------------------------------------------- the observer
@@ -648,16 +718,21 @@ class LogObserver:
             return
         t = result.end_ns
         failure: BaseException | None = None
+        counts: dict[str, int] | None = None
         try:
             if self.process is not None:
-                self.process.end(t, result.status, result.error)
+                counts = self.process.end(t, result.status, result.error)
             elif self.log_writer is not None:
-                self.log_writer.finish(t, result.status, result.error)
+                counts = self.log_writer.finish(t, result.status, result.error)
         except BaseException as err:  # noqa: BLE001 - raised below, after the layout
             failure = err
         try:
             if self.path is not None:
-                write_layout(self.path, n_agents=self.setup.n)
+                setup = self.setup
+                # the topics written (none written: those the scenario records)
+                write_layout(self.path, setup.n, topics=counts or None,
+                             release_m=setup.release_m, spread_m=setup.spread_m,
+                             target_xy=setup.target, plot_series=setup.plot_series)  # fmt: skip
         except Exception:
             if failure is None:
                 raise
