@@ -86,7 +86,8 @@ class Master:
 
     def _safety(self) -> SafetyFigures:
         m = self.safety
-        return SafetyFigures(float(m.min_separation_m), int(m.collisions), int(m.near_misses))
+        return SafetyFigures(float(m.min_separation_m), int(m.collisions), int(m.near_misses),
+                             float(m.separation_m))  # fmt: skip
 
     def _model(self) -> ModelReport:
         """The onboard model of the run (cosim/onboard.py); its warnings are this run's."""

@@ -54,6 +54,7 @@ class SafetyFigures(NamedTuple):
     min_separation_m: float  # inf until two agents have been seen
     collisions: int
     near_misses: int
+    separation_m: float = float("inf")  # the closest approach over the last step
 
 
 @dataclass(frozen=True)

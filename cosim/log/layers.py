@@ -45,7 +45,12 @@ from foxglove_schemas_protobuf.TextPrimitive_pb2 import TextPrimitive
 from foxglove_schemas_protobuf.Vector3_pb2 import Vector3
 
 from .scene import (
+    _LABEL_COLOR,
+    _LINE_LIST,
     _LINE_STRIP,
+    _TRAIL_ALPHA,
+    CENTROID_COLOR,
+    LINK_COLOR,
     PHASE_COLORS,
     PHASE_NAMES,
     SCENE_TOPIC,
@@ -73,9 +78,7 @@ LAYER_TOPICS: dict[str, str] = {
 _U_DELETIONS = _key(SceneUpdate, "deletions")
 _U_ENTITIES = _key(SceneUpdate, "entities")
 _E_TIMESTAMP = _key(SceneEntity, "timestamp")
-_LABEL_COLOR = (1.0, 1.0, 1.0, 1.0)
 _ARROW_COLOR = (1.0, 1.0, 1.0, 0.9)
-_TRAIL_ALPHA = 0.7
 _IDENTITY = Quaternion(x=0.0, y=0.0, z=0.0, w=1.0)
 
 
@@ -196,12 +199,10 @@ class SceneLayers:
                     entities.append((f"{name}/trail", _entity_bytes(head, f"{name}/trail", body)))
                 if len(centroid_track):
                     body = _line_bytes(_points_bytes(centroid_track),
-                                       _color_bytes((1.0, 1.0, 1.0, 0.9)), _LINE_STRIP)
+                                       _color_bytes(CENTROID_COLOR), _LINE_STRIP)
                     entities.append(("centroid/track",
                                      _entity_bytes(head, "centroid/track", body)))
             elif layer == "links":
-                from .scene import _LINE_LIST, LINK_COLOR
-
                 body = _line_bytes(_points_bytes(link_points), _color_bytes(LINK_COLOR),
                                    _LINE_LIST)  # fmt: skip
                 entities = [("links", _entity_bytes(head, "links", body))]

@@ -278,8 +278,9 @@ class StepRecord(NamedTuple):
     beliefs: BeliefsRecord | None = None
     avoidance: AvoidanceRecord | None = None
     guidance: GuidanceRecord | None = None
-    #: safety figures so far: min separation (m; -1: none yet), collisions, near misses
-    safety: tuple[float, int, int] = (-1.0, 0, 0)
+    #: safety figures: min separation so far (m; -1: none yet), collisions, near misses, the
+    #: closest approach over the last step (m; -1: none)
+    safety: tuple[float, int, int, float] = (-1.0, 0, 0, -1.0)
 
 
 def step_record(setup: LogSetup, view: StepView) -> StepRecord | None:
@@ -308,6 +309,7 @@ def step_record(setup: LogSetup, view: StepView) -> StepRecord | None:
         )  # fmt: skip
     safety = view.safety
     min_sep = float(safety.min_separation_m) if np.isfinite(safety.min_separation_m) else -1.0
+    now = float(safety.separation_m) if np.isfinite(safety.separation_m) else -1.0
     avoid = None
     if view.avoidance is not None and "avoidance" in groups:
         avoid = avoidance_record(view.avoidance)
@@ -321,7 +323,7 @@ def step_record(setup: LogSetup, view: StepView) -> StepRecord | None:
         sensors.compass if sensors else None, sensors.rel_pairs if sensors else None,
         sensors.rel_offset if sensors else None,
         view.links if "graph" in groups or "scene" in groups else None, beliefs, avoid, guided,
-        (min_sep, int(safety.collisions), int(safety.near_misses)),
+        (min_sep, int(safety.collisions), int(safety.near_misses), now),
     )  # fmt: skip
 
 
@@ -451,14 +453,9 @@ class LogWriter:
             links = sig.records(sig.Link, record.links)
             self._nested("/swarm/graph", sig.Graph, {"links": links, "count": len(links)}, t)
         if "metrics" in self.groups:
-            min_sep, collisions, near_misses = record.safety
+            min_sep, collisions, near_misses, now = record.safety
             landed = truth[:, PHASE] == LANDED
             centroid_error, rms = landing_errors(pos[:, :2], landed, self.target_xy)
-            now = math.inf
-            if n >= 2:
-                from scipy.spatial import cKDTree
-
-                now = float(cKDTree(pos).query(pos, k=2)[0][:, 1].min())
             body = 2.0 * self.canopy_radius_m
             self._one("/swarm/metrics", sig.SwarmMetrics(
                 int(np.count_nonzero(landed)), min_sep, collisions, near_misses,

@@ -233,7 +233,7 @@ class SwarmMetrics:
     near_misses: int
     centroid_error_m: float
     rms_to_target_m: float
-    separation_m: float  # the smallest distance between two agents now (inf: fewer than two)
+    separation_m: float  # the closest approach of two agents over the last step (-1: none)
     collision_m: float  # the safety monitor's thresholds, to plot beside it: 2 δ
     near_miss_m: float  # 2 δ + the near-miss margin
 

@@ -90,6 +90,7 @@ class SafetyMonitor:
     body_height_m: float
     near_miss_m: float
     min_separation_m: float = np.inf
+    separation_m: float = np.inf  # the closest approach of two agents over the last step
     collisions: int = 0
     near_misses: int = 0
     encounters: list[Encounter] = field(default_factory=list)
@@ -105,7 +106,8 @@ class SafetyMonitor:
             return []
         d0 = before[self._j] - before[self._i]
         d1 = after[self._j] - after[self._i]
-        self.min_separation_m = min(self.min_separation_m, float(_closest_distance(d0, d1).min()))
+        self.separation_m = float(_closest_distance(d0, d1).min())
+        self.min_separation_m = min(self.min_separation_m, self.separation_m)
         collide = overlap_in_step(d0, d1, 2 * self.body_radius_m, self.body_height_m)
         wide = overlap_in_step(d0, d1, 2 * self.body_radius_m + self.near_miss_m,
                                self.body_height_m + self.near_miss_m) | collide  # fmt: skip

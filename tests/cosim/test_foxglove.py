@@ -189,6 +189,21 @@ def test_gps_fixes_carry_their_covariance_and_events_their_agent(full_log):
     assert names == {agent_name(i) for i in range(3)}
 
 
+def test_the_safety_panel_s_separation_comes_from_the_safety_monitor(tmp_path, full_log):
+    """/swarm/metrics.separation_m is the monitor's closest approach over the step: never
+    below the smallest so far, equal to it when it was set; a lone agent has none (-1), and
+    its log is written."""
+    rows = [json.loads(m.data) for _, _, m in _messages(full_log, ["/swarm/metrics"])]
+    assert rows[0]["separation_m"] == -1.0  # no step flown yet
+    for before, row in zip(rows, rows[1:], strict=False):
+        assert row["separation_m"] >= row["min_separation_m"] - 1e-12
+        if row["min_separation_m"] < before["min_separation_m"] or before["min_separation_m"] < 0:
+            assert row["separation_m"] == row["min_separation_m"]
+    lone = _run(tmp_path, "lone", "swarm.count=1", "run.end_s=15")
+    rows = [json.loads(m.data) for _, _, m in _messages(lone, ["/swarm/metrics"])]
+    assert rows and all(r["separation_m"] == -1.0 == r["min_separation_m"] for r in rows)
+
+
 def test_agent_names_sort_in_order_at_any_swarm_size():
     assert agent_name(3) == agent_name(3, 13) == "chute_03"
     assert agent_name(7, 1000) == "chute_007" and agent_name(999, 1000) == "chute_999"
