@@ -33,6 +33,18 @@ uncertainty margins, as above, the goal unchanged) and the command is recomputed
 that cell is too small, or collapsed, the agent loiters on its tightest circle (v_min, ±ω_max),
 turning toward its goal.
 
+Escape at full rate (``escape_turn``, not in the report; issue 17). Law (10) with the report's
+k_ω = ω_max / π turns a unicycle whose goal is behind it at ω_max / 2 at first and ever slower
+(a time constant of π / ω_max ≈ 6 s), with v = 0 until it faces the goal: an agent in the
+emergency spends 10-20 s turning on the spot. In the report's Fig 4 wind (σ = 3 m/s on every
+axis, white from step to step) two such agents random-walk toward each other by ~4.2 m per
+axis per step, and 4-6 % of the 13-agent runs ended in a collision at low altitude, with both
+agents in the emergency, 25 m apart three steps before and still turning. So a unicycle in
+the emergency (v_min = 0) takes :func:`controllers.lowlevel.escape_command` instead of law
+(10): the fastest turn toward its escape goal (ω = e / dt within ±ω_max) and the fastest
+forward speed up to v_max cos(e) whose held arc stays in its emergency cell (or, pushed out of
+it by the wind, does not go deeper out); in a collapsed cell it turns toward the goal in place.
+
 Escape from a landed canopy's keep-out (``escape_landed``, not in the report; issue 13). The
 wind can carry an agent inside the keep-out of a landed canopy (``Cell.inside``) long before
 the bodies overlap. Its cell then only lets it move away from that canopy, and inside the
@@ -89,6 +101,7 @@ from shapely.geometry import Point, Polygon
 
 from .lowlevel import (  # noqa: F401 - weighted_centroid: bench/closed_loop.py times the name
     closest_point,
+    escape_command,
     linear_velocity,
     unicycle_command,
     unicycle_commands,
@@ -120,6 +133,8 @@ class AvoidanceConfig(ModelNames):
     escape_landed: bool = True
     goal_clip_m: float = 1000.0
     centroid: str = "weighted"  # "weighted" (eq. 8) | "goal" | "closest" (module docstring)
+    #: a unicycle in the emergency escapes at full turn rate and speed (module docstring)
+    escape_turn: bool = True
     #: the onboard model (command bounds, sink rates; its body, κ and landed rule are the
     #: cell's); default the report's, of this kind
     model: OnboardModel | None = None
@@ -290,6 +305,9 @@ class Avoidance:
                     h = float(heading[i])
                     across = -math.sin(h) * rel[0] + math.cos(h) * rel[1]
                     commands[i, :2] = (v_min, math.copysign(cfg.omega_max, across))
+                elif cfg.kind == "unicycle" and emergency[i] and cfg.escape_turn:
+                    commands[i, 1] = escape_command(p, float(heading[i]), goal - p, cell.polygon,
+                                                    0.0, cfg.omega_max, cfg.dt).omega
                 continue  # hold still horizontally: the cell is the point p_i
             if cfg.centroid == "closest":
                 centroids[i] = closest_point(cell.polygon, goal)
@@ -326,6 +344,9 @@ class Avoidance:
                     all_cells[i] = cell
                     if not cell.collapsed:
                         cmd = self._unicycle(p, float(heading[i]), aim, cell, v_min)
+                if emergency[i] and cfg.escape_turn and v_min == 0.0:
+                    cmd = escape_command(p, float(heading[i]), _goal - p, cell.polygon,
+                                         cfg.v_max, cfg.omega_max, cfg.dt)
                 commands[i, :2] = (cmd.v, cmd.omega)
                 cones[i] = cmd.cone
                 fitted[i] = cmd.fitted

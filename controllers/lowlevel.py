@@ -1443,3 +1443,68 @@ def _min_speed(x, theta, goal, cell, gains, v_min, dt) -> UnicycleCommand:
     room, side, disc = best
     shape = _Region.shape(x[None, :], 0.0, [disc])
     return UnicycleCommand(v_min, side * omega_max, disc[0].copy(), shape, tests, room >= 0.0)
+
+
+# ---------------------------------------------------------------------------------------------
+# escape (the emergency rule for a unicycle; not in the report)
+
+#: forward speeds tried per escape, from the fastest the heading allows down to the slowest
+ESCAPE_LEVELS = 6
+#: then bisections between the fastest level that fits and the one above it
+ESCAPE_BISECTIONS = 4
+
+
+def escape_command(x, theta: float, direction, cell: BaseGeometry, v_max: float,
+                   omega_max: float, dt: float, v_min: float = 0.0) -> UnicycleCommand:
+    """The command of a unicycle escaping along ``direction`` (the emergency rule's "away"):
+
+    - the fastest turn toward it: ω = e / dt within ±ω_max, e the heading error (law (10)'s
+      k_ω = ω_max / π needs ~3 / k_ω ≈ 18 s to turn round, while the gusts random-walk the
+      agent onto its neighbours);
+    - the fastest forward speed up to v_max cos(e) whose held arc over ``dt`` does not leave
+      ``cell`` or, for an agent the wind has already pushed out of it, does not take it deeper
+      out: a geometric ladder of ``ESCAPE_LEVELS`` speeds, then ``ESCAPE_BISECTIONS``
+      bisections below the first level that does not fit;
+    - v = v_min (0: a turn in place) when none does, and fitted False.
+    """
+    x = np.asarray(x, float)
+    d = np.asarray(direction, float)
+    norm = float(np.hypot(d[0], d[1]))
+    c, s = math.cos(theta), math.sin(theta)
+    if norm < 1e-12:
+        e = 0.0
+    else:
+        e = math.atan2(c * d[1] - s * d[0], c * d[0] + s * d[1])
+    omega = min(max(e / dt, -omega_max), omega_max)
+    v_top = max(v_max * math.cos(e), v_min)
+    tests = 0
+    if v_top > 0.0:
+        region = _Region(cell)
+        floor = min(0.0, region.room(x[None, :], 0.0, []))
+        low = max(v_min, 1e-3 * v_max)
+        speeds = [v_top] if v_top <= low else list(np.geomspace(v_top, low, ESCAPE_LEVELS))
+        def fits(v: float):
+            pts, _, pad = held_arc(x, theta, v, omega, dt)
+            return pts, pad, region.room(pts[1:], pad, []) >= floor - 1e-9
+
+        above = None  # the slowest level tried that does not fit
+        for v in speeds:
+            pts, pad, ok = fits(float(v))
+            tests += 1
+            if ok:
+                lo = float(v)
+                if above is not None:  # then bisect toward the level above
+                    hi = above
+                    for _ in range(ESCAPE_BISECTIONS):
+                        mid = 0.5 * (lo + hi)
+                        m_pts, m_pad, m_ok = fits(mid)
+                        tests += 1
+                        if m_ok:
+                            lo, pts, pad = mid, m_pts, m_pad
+                        else:
+                            hi = mid
+                shape = _Region.shape(pts, pad, [])
+                return UnicycleCommand(lo, omega, pts[-1].copy(), shape, tests, True)
+            above = float(v)
+    shape = _Region.shape(x[None, :], 0.0, [])
+    return UnicycleCommand(float(v_min), omega, x.copy(), shape, tests, False)

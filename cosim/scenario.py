@@ -312,6 +312,11 @@ class AvoidanceSection(_Section):
         True, description="an agent the wind carried inside a landed canopy's keep-out flies "
         "out of it, like the emergency rule (needs landed_obstacles); false: it holds its cell"
     )
+    escape_turn: bool = Field(
+        True, description="a unicycle in the emergency turns toward its escape at full rate and "
+        "flies away as fast as its emergency cell allows; false: the report's law (10), which "
+        "turns on the spot at ω_max/π per radian of heading error"
+    )
     body_radius_m: Positive = Field(_REPORT.body_radius_m,
                                     description="horizontal radius δ of a parachute")
     body_height_m: Positive = Field(_REPORT.body_height_m, description="height δ_z of a parachute")

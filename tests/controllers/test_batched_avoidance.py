@@ -99,6 +99,7 @@ def test_one_step_equals_the_oracle(seed, n, spacing, noisy, windy, landed, kind
                          landed_push_m=model.landed_push_m(1.0),
                          landed_obstacles=obstacles)  # fmt: skip
     cfg = AvoidanceConfig(kind=kind, cell=cell, model=model, centroid=centroid,
-                          emergency=emergency, escape_landed=obstacles)  # fmt: skip
+                          emergency=emergency, escape_landed=obstacles,
+                          escape_turn=False)  # the oracle predates the escape  # fmt: skip
     inputs = swarm_inputs(seed, n, spacing, noisy, windy, min(landed, n))
     assert_same(Avoidance(cfg).step(0.0, inputs), OracleAvoidance(cfg).step(0.0, inputs))

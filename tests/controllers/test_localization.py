@@ -111,7 +111,7 @@ class Capture:
 
 #: the report's configuration: no wind states in the filters, no wind margin in the cells
 REPORT_WIND = ["localization.estimate_wind=false", "avoidance.wind_margin=false",
-               "avoidance.escape_landed=false"]
+               "avoidance.escape_landed=false", "avoidance.escape_turn=false"]
 
 
 def _run(overrides):

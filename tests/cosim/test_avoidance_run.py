@@ -42,3 +42,21 @@ def test_a_swarm_that_cannot_stop_lands_without_collision(name, seed):
     assert result.status == "ok" and m["landed"] == 13
     assert m["collisions"] == 0, m
     assert m["min_separation_m"] > 2 * s.avoidance.body_radius_m
+
+
+FIG4_WIND = ["wind.sigma_mps=3.0", "sensors.gps.probability=1.0",
+             "sensors.relative.probability=1.0", "network.probability=1.0"]
+
+
+@pytest.mark.parametrize("seed", [1, 70])
+def test_the_escape_keeps_apart_two_agents_the_gusts_bring_together(seed):
+    """The report's Fig 4 wind (σ = 3 m/s on every axis): in these runs two agents in the
+    emergency, turning on the spot under law (10), were random-walked into each other at low
+    altitude (sweeps/safety.toml before the escape); escaping at full rate they stay apart."""
+    base = load_scenario("scenarios/paper_unicycle_13.toml", FIG4_WIND + [f"run.seed={seed}"])
+    assert base.avoidance.escape_turn  # the default
+    m = run(base, record=False).metrics
+    assert m["collisions"] == 0 and m["min_separation_m"] > 2 * base.avoidance.body_radius_m, m
+    report = load_scenario("scenarios/paper_unicycle_13.toml",
+                           FIG4_WIND + [f"run.seed={seed}", "avoidance.escape_turn=false"])
+    assert run(report, record=False).metrics["collisions"] > 0
