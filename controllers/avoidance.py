@@ -345,7 +345,10 @@ class Avoidance:
                     if not cell.collapsed:
                         cmd = self._unicycle(p, float(heading[i]), aim, cell, v_min)
                 if emergency[i] and cfg.escape_turn and v_min == 0.0:
-                    cmd = escape_command(p, float(heading[i]), _goal - p, cell.polygon,
+                    way = aim - p  # into the emergency cell, on its side away from them
+                    if float(np.hypot(way[0], way[1])) < 1e-6:
+                        way = _goal - p
+                    cmd = escape_command(p, float(heading[i]), way, cell.polygon,
                                          cfg.v_max, cfg.omega_max, cfg.dt)
                 commands[i, :2] = (cmd.v, cmd.omega)
                 cones[i] = cmd.cone

@@ -1452,6 +1452,9 @@ def _min_speed(x, theta, goal, cell, gains, v_min, dt) -> UnicycleCommand:
 ESCAPE_LEVELS = 6
 #: then bisections between the fastest level that fits and the one above it
 ESCAPE_BISECTIONS = 4
+#: an escape direction within 30° of right behind is turned to on the right (-ω): the side
+#: does not flip with the rounding of the direction from step to step
+BEHIND = 5.0 * math.pi / 6.0
 
 
 def escape_command(x, theta: float, direction, cell: BaseGeometry, v_max: float,
@@ -1466,6 +1469,8 @@ def escape_command(x, theta: float, direction, cell: BaseGeometry, v_max: float,
       out: a geometric ladder of ``ESCAPE_LEVELS`` speeds, then ``ESCAPE_BISECTIONS``
       bisections below the first level that does not fit;
     - v = v_min (0: a turn in place) when none does, and fitted False.
+
+    A direction within 30° of right behind (``BEHIND``) is turned to on the right.
     """
     x = np.asarray(x, float)
     d = np.asarray(direction, float)
@@ -1475,6 +1480,8 @@ def escape_command(x, theta: float, direction, cell: BaseGeometry, v_max: float,
         e = 0.0
     else:
         e = math.atan2(c * d[1] - s * d[0], c * d[0] + s * d[1])
+    if abs(e) > BEHIND:  # right behind: always turn right, so that it does not flip
+        e = -abs(e)
     omega = min(max(e / dt, -omega_max), omega_max)
     v_top = max(v_max * math.cos(e), v_min)
     tests = 0

@@ -50,11 +50,9 @@ def test_the_turn_is_the_fastest_and_the_arc_stays_in_the_cell(theta, phi, r, si
     direction = np.array([math.cos(phi), math.sin(phi)])
     cmd = escape_command(x, theta, 7.0 * direction, cell, V_MAX, W_MAX, dt)
     e = _wrap(phi - theta)
-    want = max(-W_MAX, min(W_MAX, e / dt))
-    if abs(abs(e) - math.pi) < 1e-6:  # right behind: either way round
-        assert abs(cmd.omega) == pytest.approx(abs(want), abs=1e-9)
-    else:
-        assert cmd.omega == pytest.approx(want, abs=1e-9)
+    if abs(e) > 5 * math.pi / 6 - 1e-9:  # nearly behind: to the right
+        e = -abs(e)
+    assert cmd.omega == pytest.approx(max(-W_MAX, min(W_MAX, e / dt)), abs=1e-6)
     assert 0.0 <= cmd.v <= V_MAX * max(0.0, math.cos(e)) + 1e-9
     if math.cos(e) <= 0.0:
         assert cmd.v == 0.0
@@ -79,7 +77,9 @@ def test_in_open_air_it_flies_at_full_speed_along_its_heading():
 def test_facing_away_it_turns_at_full_rate_on_the_spot():
     cell = Point(0, 0).buffer(500.0)
     cmd = escape_command([0.0, 0.0], 0.0, [-1.0, 0.1], cell, V_MAX, W_MAX, 1.0)
-    assert cmd.v == 0.0 and cmd.omega == pytest.approx(W_MAX)
+    assert cmd.v == 0.0 and cmd.omega == pytest.approx(-W_MAX)  # to the right
+    cmd = escape_command([0.0, 0.0], 0.0, [-1.0, 1.0], cell, V_MAX, W_MAX, 1.0)
+    assert cmd.v == 0.0 and cmd.omega == pytest.approx(W_MAX)  # 135°: the short way
 
 
 def test_pushed_out_of_its_cell_it_does_not_go_deeper_out():
