@@ -41,9 +41,12 @@ axis, white from step to step) two such agents random-walk toward each other by 
 axis per step, and 4-6 % of the 13-agent runs ended in a collision at low altitude, with both
 agents in the emergency, 25 m apart three steps before and still turning. So a unicycle in
 the emergency (v_min = 0) takes :func:`controllers.lowlevel.escape_command` instead of law
-(10): the fastest turn toward its escape goal (ω = e / dt within ±ω_max) and the fastest
-forward speed up to v_max cos(e) whose held arc stays in its emergency cell (or, pushed out of
-it by the wind, does not go deeper out); in a collapsed cell it turns toward the goal in place.
+(10): the fastest turn toward its escape goal (ω = e / dt within ±ω_max, to the right when the
+goal is within 30° of right behind, so that the side does not flip from step to step) and the
+fastest forward speed up to v_max cos(e) whose held arc stays in its emergency cell; an agent
+the gusts pushed out of that cell heads back into it, toward its point C, and may only move
+where it does not go deeper out. In a collapsed cell it turns toward the goal in place.
+Better, not yet safe: README, "Landing safety under wind", has the measured rates.
 
 Escape from a landed canopy's keep-out (``escape_landed``, not in the report; issue 13). The
 wind can carry an agent inside the keep-out of a landed canopy (``Cell.inside``) long before
@@ -345,9 +348,11 @@ class Avoidance:
                     if not cell.collapsed:
                         cmd = self._unicycle(p, float(heading[i]), aim, cell, v_min)
                 if emergency[i] and cfg.escape_turn and v_min == 0.0:
-                    way = aim - p  # into the emergency cell, on its side away from them
-                    if float(np.hypot(way[0], way[1])) < 1e-6:
-                        way = _goal - p
+                    way = _goal - p  # away from them (along the heading right above)
+                    if not cell.polygon.contains(Point(p)):  # pushed out: back into the cell
+                        back = aim - p
+                        if float(np.hypot(back[0], back[1])) > 1e-6:
+                            way = back
                     cmd = escape_command(p, float(heading[i]), way, cell.polygon,
                                          cfg.v_max, cfg.omega_max, cfg.dt)
                 commands[i, :2] = (cmd.v, cmd.omega)
