@@ -48,6 +48,9 @@ class ScenarioError(ValueError):
         self.source = source
         super().__init__(f"{source}: " + "; ".join(self.problems))
 
+    def __reduce__(self):  # across processes (a sweep's worker) with its problems, not the
+        return type(self), (self.problems, self.source)  # message split into characters
+
     def report(self) -> str:
         lines = [f"{self.source}: {len(self.problems)} problem(s)"]
         lines += [f"  - {p}" for p in self.problems]

@@ -100,3 +100,15 @@ def test_validate_ok(tmp_path, capsys):
     # --no-fmu: the scenario file alone (validate opening the FMU: tests/cosim/test_plant_swap.py)
     assert main(["validate", "--no-fmu", "scenarios/quick.toml"]) == 0
     assert "ok (3 agents" in capsys.readouterr().out
+
+
+def test_a_scenario_error_crosses_processes_whole():
+    """A sweep's worker sends its errors back pickled: the problems stay lines, not characters."""
+    import pickle
+
+    from cosim.scenario import ScenarioError
+
+    err = ScenarioError(["onboard.x: unknown key", "run.end_s: must be > 0"], "a.toml")
+    back = pickle.loads(pickle.dumps(err))
+    assert type(back) is ScenarioError and back.problems == err.problems
+    assert back.source == "a.toml" and str(back) == str(err)
