@@ -43,10 +43,12 @@ agents in the emergency, 25 m apart three steps before and still turning. So a u
 the emergency (v_min = 0) takes :func:`controllers.lowlevel.escape_command` instead of law
 (10): the fastest turn toward its escape goal (ω = e / dt within ±ω_max, to the right when the
 goal is within 30° of right behind, so that the side does not flip from step to step) and the
-fastest forward speed up to v_max cos(e) whose held arc stays in its emergency cell; an agent
-the gusts pushed out of that cell heads back into it, toward its point C, and may only move
-where it does not go deeper out. In a collapsed cell it turns toward the goal in place.
-Better, not yet safe: README, "Landing safety under wind", has the measured rates.
+fastest forward speed up to v_max cos(e) whose held arc stays in its emergency cell (pushed
+out of it by the gusts: does not go deeper out). When no arc fits, or the cell has collapsed,
+it takes the forward speed whose arc ends farthest from its nearest neighbour, and stays only
+if moving gains no clearance (held still right above a landed canopy, boxed in by it and the
+others round it, an agent sank onto it: Table I, unicycle N = 11, seed 2). Better, not yet
+safe: README, "Landing safety under wind", has the measured rates.
 
 Escape from a landed canopy's keep-out (``escape_landed``, not in the report; issue 13). The
 wind can carry an agent inside the keep-out of a landed canopy (``Cell.inside``) long before
@@ -105,6 +107,8 @@ from shapely.geometry import Point, Polygon
 from .lowlevel import (  # noqa: F401 - weighted_centroid: bench/closed_loop.py times the name
     closest_point,
     escape_command,
+    heading_error,
+    held_arc,
     linear_velocity,
     unicycle_command,
     unicycle_commands,
@@ -229,6 +233,26 @@ class Avoidance:
         return unicycle_command(p, heading, aim, cell.polygon, k_v=cfg.k_v, v_max=cfg.v_max,
                                 omega_max=cfg.omega_max, v_min=v_min, dt=cfg.dt)
 
+    def _clear_away(self, p: np.ndarray, heading: float, way: np.ndarray,
+                    others: np.ndarray) -> tuple[float, float]:  # fmt: skip
+        """(v, ω) of a unicycle in the emergency whose cell has collapsed: the escape's turn
+        toward ``way`` and, of the forward speeds up to v_max cos(e), the one whose held arc
+        ends farthest from the nearest of ``others`` (its neighbours' believed positions,
+        (K, 2)); 0 unless moving gains clearance. Holding still right above a landed canopy,
+        its cell collapsed by it and the others round it, it would sink onto it."""
+        cfg = self.cfg
+        cmd = escape_command(p, heading, way, Point(p).buffer(1e-9), 0.0, cfg.omega_max, cfg.dt)
+        v_top = cfg.v_max * math.cos(heading_error(heading, way))
+        if v_top <= 0.0 or len(others) == 0:
+            return 0.0, cmd.omega
+        best_v, best = 0.0, float(np.min(np.linalg.norm(others - p, axis=1)))
+        for v in np.geomspace(v_top, 1e-2 * v_top, 6):
+            end = held_arc(p, heading, float(v), cmd.omega, cfg.dt)[0][-1]
+            clear = float(np.min(np.linalg.norm(others - end, axis=1)))
+            if clear > best + 1e-9:
+                best_v, best = float(v), clear
+        return best_v, cmd.omega
+
     def step(self, t_s: float, inputs: AvoidanceInputs) -> AvoidanceOutput:
         """Commands for the next step, at time ``t_s`` (the inputs: :class:`controllers.
         signals.AvoidanceInputs`; the beliefs must carry their covariances)."""
@@ -309,8 +333,8 @@ class Avoidance:
                     across = -math.sin(h) * rel[0] + math.cos(h) * rel[1]
                     commands[i, :2] = (v_min, math.copysign(cfg.omega_max, across))
                 elif cfg.kind == "unicycle" and emergency[i] and cfg.escape_turn:
-                    commands[i, 1] = escape_command(p, float(heading[i]), goal - p, cell.polygon,
-                                                    0.0, cfg.omega_max, cfg.dt).omega
+                    commands[i, :2] = self._clear_away(p, float(heading[i]), goal - p,
+                                                       mean[i, cell.neighbours, :2])
                 continue  # hold still horizontally: the cell is the point p_i
             if cfg.centroid == "closest":
                 centroids[i] = closest_point(cell.polygon, goal)
@@ -349,12 +373,12 @@ class Avoidance:
                         cmd = self._unicycle(p, float(heading[i]), aim, cell, v_min)
                 if emergency[i] and cfg.escape_turn and v_min == 0.0:
                     way = _goal - p  # away from them (along the heading right above)
-                    if not cell.polygon.contains(Point(p)):  # pushed out: back into the cell
-                        back = aim - p
-                        if float(np.hypot(back[0], back[1])) > 1e-6:
-                            way = back
                     cmd = escape_command(p, float(heading[i]), way, cell.polygon,
                                          cfg.v_max, cfg.omega_max, cfg.dt)
+                    if not cmd.fitted:  # no arc stays in the cell: the one that gains room
+                        v, omega = self._clear_away(p, float(heading[i]), way,
+                                                    mean[i, cell.neighbours, :2])
+                        cmd = replace(cmd, v=v, omega=omega)
                 commands[i, :2] = (cmd.v, cmd.omega)
                 cones[i] = cmd.cone
                 fitted[i] = cmd.fitted

@@ -1457,6 +1457,15 @@ ESCAPE_BISECTIONS = 4
 BEHIND = 5.0 * math.pi / 6.0
 
 
+def heading_error(theta: float, direction) -> float:
+    """The angle from the heading θ to ``direction`` (2,), in (−π, π]; 0 for a null one."""
+    d = np.asarray(direction, float)
+    if float(np.hypot(d[0], d[1])) < 1e-12:
+        return 0.0
+    c, s = math.cos(theta), math.sin(theta)
+    return math.atan2(c * d[1] - s * d[0], c * d[0] + s * d[1])
+
+
 def escape_command(x, theta: float, direction, cell: BaseGeometry, v_max: float,
                    omega_max: float, dt: float, v_min: float = 0.0) -> UnicycleCommand:
     """The command of a unicycle escaping along ``direction`` (the emergency rule's "away"):
@@ -1473,13 +1482,7 @@ def escape_command(x, theta: float, direction, cell: BaseGeometry, v_max: float,
     A direction within 30° of right behind (``BEHIND``) is turned to on the right.
     """
     x = np.asarray(x, float)
-    d = np.asarray(direction, float)
-    norm = float(np.hypot(d[0], d[1]))
-    c, s = math.cos(theta), math.sin(theta)
-    if norm < 1e-12:
-        e = 0.0
-    else:
-        e = math.atan2(c * d[1] - s * d[0], c * d[0] + s * d[1])
+    e = heading_error(theta, direction)
     if abs(e) > BEHIND:  # right behind: always turn right, so that it does not flip
         e = -abs(e)
     omega = min(max(e / dt, -omega_max), omega_max)

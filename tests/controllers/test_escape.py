@@ -89,3 +89,28 @@ def test_pushed_out_of_its_cell_it_does_not_go_deeper_out():
     assert toward.v > 0.0
     away = escape_command(x, math.pi, [-1.0, 0.0], cell, V_MAX, W_MAX, 1.0)  # out of it
     assert away.v == 0.0 and not away.fitted
+
+
+def _block():
+    from controllers.avoidance import Avoidance, AvoidanceConfig
+    from controllers.model import OnboardModel
+    from controllers.voronoi import CellConfig
+
+    model = OnboardModel(kind="unicycle")
+    return Avoidance(AvoidanceConfig(kind="unicycle", cell=CellConfig.of(model, 1.0),
+                                     model=model))  # fmt: skip
+
+
+def test_with_no_room_it_moves_only_to_gain_clearance():
+    """The fallback of an escape whose cell has no room (collapsed, or no arc fits): the speed
+    whose held arc ends farthest from the nearest neighbour, 0 unless moving gains clearance."""
+    block = _block()
+    p = np.zeros(2)
+    behind = np.array([[-6.7, 0.0], [-20.0, 15.0]])  # a canopy right behind, another beyond
+    v, omega = block._clear_away(p, 0.0, np.array([1.0, 0.0]), behind)
+    assert v == pytest.approx(V_MAX) and omega == pytest.approx(0.0)
+    ahead = np.array([[0.0, 12.0]])  # going on (north) would close on it: stay, and turn
+    v, omega = block._clear_away(p, math.pi / 2, np.array([-1.0, 0.2]), ahead)
+    assert v == 0.0 and omega == pytest.approx(W_MAX)
+    v, _ = block._clear_away(p, 0.0, np.array([1.0, 0.0]), np.zeros((0, 2)))
+    assert v == 0.0  # nobody known: nothing to gain
