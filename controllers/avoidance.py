@@ -107,6 +107,7 @@ from shapely.geometry import Point, Polygon
 from .lowlevel import (  # noqa: F401 - weighted_centroid: bench/closed_loop.py times the name
     closest_point,
     escape_command,
+    escape_turn_rate,
     heading_error,
     held_arc,
     linear_velocity,
@@ -241,17 +242,17 @@ class Avoidance:
         (K, 2)); 0 unless moving gains clearance. Holding still right above a landed canopy,
         its cell collapsed by it and the others round it, it would sink onto it."""
         cfg = self.cfg
-        cmd = escape_command(p, heading, way, Point(p).buffer(1e-9), 0.0, cfg.omega_max, cfg.dt)
+        omega = escape_turn_rate(heading, way, cfg.omega_max, cfg.dt)
         v_top = cfg.v_max * math.cos(heading_error(heading, way))
         if v_top <= 0.0 or len(others) == 0:
-            return 0.0, cmd.omega
+            return 0.0, omega
         best_v, best = 0.0, float(np.min(np.linalg.norm(others - p, axis=1)))
         for v in np.geomspace(v_top, 1e-2 * v_top, 6):
-            end = held_arc(p, heading, float(v), cmd.omega, cfg.dt)[0][-1]
+            end = held_arc(p, heading, float(v), omega, cfg.dt)[0][-1]
             clear = float(np.min(np.linalg.norm(others - end, axis=1)))
             if clear > best + 1e-9:
                 best_v, best = float(v), clear
-        return best_v, cmd.omega
+        return best_v, omega
 
     def step(self, t_s: float, inputs: AvoidanceInputs) -> AvoidanceOutput:
         """Commands for the next step, at time ``t_s`` (the inputs: :class:`controllers.

@@ -1466,8 +1466,17 @@ def heading_error(theta: float, direction) -> float:
     return math.atan2(c * d[1] - s * d[0], c * d[0] + s * d[1])
 
 
+def escape_turn_rate(theta: float, direction, omega_max: float, dt: float) -> float:
+    """The escape's turn rate toward ``direction``: ω = e / dt within ±ω_max, e the heading
+    error, taken to the right (e = −|e|) within 30° of right behind (``BEHIND``)."""
+    e = heading_error(theta, direction)
+    if abs(e) > BEHIND:  # right behind: always turn right, so that it does not flip
+        e = -abs(e)
+    return min(max(e / dt, -omega_max), omega_max)
+
+
 def escape_command(x, theta: float, direction, cell: BaseGeometry, v_max: float,
-                   omega_max: float, dt: float, v_min: float = 0.0) -> UnicycleCommand:
+                   omega_max: float, dt: float) -> UnicycleCommand:
     """The command of a unicycle escaping along ``direction`` (the emergency rule's "away"):
 
     - the fastest turn toward it: ω = e / dt within ±ω_max, e the heading error (law (10)'s
@@ -1477,21 +1486,18 @@ def escape_command(x, theta: float, direction, cell: BaseGeometry, v_max: float,
       ``cell`` or, for an agent the wind has already pushed out of it, does not take it deeper
       out: a geometric ladder of ``ESCAPE_LEVELS`` speeds, then ``ESCAPE_BISECTIONS``
       bisections below the first level that does not fit;
-    - v = v_min (0: a turn in place) when none does, and fitted False.
+    - v = 0 (a turn in place) when none does, and fitted False.
 
-    A direction within 30° of right behind (``BEHIND``) is turned to on the right.
+    The turn is :func:`escape_turn_rate`'s.
     """
     x = np.asarray(x, float)
-    e = heading_error(theta, direction)
-    if abs(e) > BEHIND:  # right behind: always turn right, so that it does not flip
-        e = -abs(e)
-    omega = min(max(e / dt, -omega_max), omega_max)
-    v_top = max(v_max * math.cos(e), v_min)
+    omega = escape_turn_rate(theta, direction, omega_max, dt)
+    v_top = v_max * math.cos(heading_error(theta, direction))
     tests = 0
     if v_top > 0.0:
         region = _Region(cell)
         floor = min(0.0, region.room(x[None, :], 0.0, []))
-        low = max(v_min, 1e-3 * v_max)
+        low = 1e-3 * v_max
         speeds = [v_top] if v_top <= low else list(np.geomspace(v_top, low, ESCAPE_LEVELS))
         def fits(v: float):
             pts, _, pad = held_arc(x, theta, v, omega, dt)
@@ -1517,4 +1523,4 @@ def escape_command(x, theta: float, direction, cell: BaseGeometry, v_max: float,
                 return UnicycleCommand(lo, omega, pts[-1].copy(), shape, tests, True)
             above = float(v)
     shape = _Region.shape(x[None, :], 0.0, [])
-    return UnicycleCommand(float(v_min), omega, x.copy(), shape, tests, False)
+    return UnicycleCommand(0.0, omega, x.copy(), shape, tests, False)
