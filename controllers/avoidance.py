@@ -99,12 +99,14 @@ leaves room. ``pdf_sigma_m`` ≈ 10 m (eq. 8 unchanged) is a middle ground.
 from __future__ import annotations
 
 import math
+from collections.abc import Sequence
 from dataclasses import dataclass, field, replace
 
 import numpy as np
 from shapely.geometry import Point, Polygon
 
 from .lowlevel import (  # noqa: F401 - weighted_centroid: bench/closed_loop.py times the name
+    LazyCones,
     closest_point,
     escape_command,
     escape_turn_rate,
@@ -174,7 +176,8 @@ class AvoidanceOutput:
     cells: list[Cell]
     centroids: np.ndarray  # (N, 2) weighted cell centroids C (own position when none)
     goals: np.ndarray  # (N, 2) the goals after the emergency rule and the clip
-    cones: list[Polygon | None]  # unicycle motion predictions (None: linear or not computed)
+    #: unicycle motion predictions (None: linear or not computed), built on first access
+    cones: Sequence[Polygon | None]
     z_min: np.ndarray  # (N,)
     emergency: np.ndarray  # (N,) bool
     fitted: np.ndarray = field(default_factory=lambda: np.zeros(0, bool))  # unicycle cone fit
@@ -355,7 +358,8 @@ class Avoidance:
             aims = centroids[agents] if wind is None else centroids[agents] - wind[agents] * cfg.dt
             batched = unicycle_commands(own[agents, :2], heading[agents], aims,
                                         [cell.polygon for _, cell, _ in steer], k_v=cfg.k_v,
-                                        v_max=cfg.v_max, omega_max=cfg.omega_max)  # fmt: skip
+                                        v_max=cfg.v_max, omega_max=cfg.omega_max,
+                                        lazy_cones=True)  # fmt: skip
         for k, (i, cell, _goal) in enumerate(steer):
             p = own[i, :2]
             c = centroids[i]
@@ -388,5 +392,5 @@ class Avoidance:
                                cfg.brake_altitude_m > 0)  # fmt: skip
         commands[:, 2] = np.where(active, brake, 0.0)
         return AvoidanceOutput(commands=commands, cells=all_cells, centroids=centroids,
-                               goals=used, cones=cones, z_min=z_min, emergency=emergency,
-                               fitted=fitted)  # fmt: skip
+                               goals=used, cones=LazyCones(cones), z_min=z_min,
+                               emergency=emergency, fitted=fitted)  # fmt: skip

@@ -168,6 +168,7 @@ import math
 from collections.abc import Sequence
 from dataclasses import dataclass
 from itertools import pairwise
+from typing import NamedTuple
 
 import numpy as np
 import shapely
@@ -184,6 +185,7 @@ __all__ = [
     "linear_velocity",
     "unicycle_command",
     "unicycle_commands",
+    "LazyCones",
     "vertical_brake",
     "weighted_centroid",
     "weighted_centroids",
@@ -1155,9 +1157,12 @@ def unicycle_commands(
     omega_max: float = math.pi / 6,
     max_iter: int = 50,
     tol_m: float = 1e-3,
+    lazy_cones: bool = False,
 ) -> list[UnicycleCommand]:
     """The commands of K unicycles that can stop (v_min = 0): item k is
-    ``unicycle_command(x[k], theta[k], goal[k], cells[k], ...)``, to the bit.
+    ``unicycle_command(x[k], theta[k], goal[k], cells[k], ...)``, to the bit
+    (``lazy_cones``: each command's cone is left as its :class:`ConePose`, for a
+    :class:`LazyCones` to build when somebody reads it).
 
     x, goal : (K, 2) m;  theta : (K,) rad;  cells : K shapely geometries, m; the gains as
     :func:`unicycle_command`. The half-planes of the convex cells are found at once
@@ -1179,13 +1184,52 @@ def unicycle_commands(
     for cell in cells:
         if not isinstance(cell, BaseGeometry):
             raise TypeError(f"cell must be a shapely geometry, not {type(cell).__name__}")
-    return _fitted_commands(xs, thetas.tolist(), goals, list(cells), gains, max_iter, tol_m)
+    return _fitted_commands(xs, thetas.tolist(), goals, list(cells), gains, max_iter, tol_m,
+                            lazy_cones)  # fmt: skip
 
 
-def _fitted_commands(xs, thetas, goals, cells, gains, max_iter, tol_m) -> list[UnicycleCommand]:
+class ConePose(NamedTuple):
+    """The pose and goal (x, θ, y) of a cone not built yet: :class:`LazyCones` builds it."""
+
+    x: np.ndarray
+    theta: float
+    y: np.ndarray
+
+
+class LazyCones(Sequence):
+    """A list of cones (shapely polygons, or None), the :class:`ConePose` items among them
+    built with :func:`_cones`, all at once, on the first access: a step whose cones nobody
+    reads (recording off, or a step the log's decimation skips) does not build them. The
+    polygons are those :func:`ice_cream_cone` gives, to the bit."""
+
+    def __init__(self, items: Sequence[Polygon | ConePose | None]) -> None:
+        self._items: list = list(items)
+        self._pending = any(isinstance(item, ConePose) for item in self._items)
+
+    def _built(self) -> list:
+        if self._pending:
+            wanted = [k for k, item in enumerate(self._items) if isinstance(item, ConePose)]
+            for k, cone in zip(wanted, _cones([self._items[k] for k in wanted]), strict=True):
+                self._items[k] = cone
+            self._pending = False
+        return self._items
+
+    def __getitem__(self, index):
+        return self._built()[index]
+
+    def __len__(self) -> int:
+        return len(self._items)
+
+    def __repr__(self) -> str:
+        return f"LazyCones({len(self)} cones{', not built' if self._pending else ''})"
+
+
+def _fitted_commands(xs, thetas, goals, cells, gains, max_iter, tol_m, lazy_cones=False
+                     ) -> list[UnicycleCommand]:  # fmt: skip
     """:func:`unicycle_commands` without the checks of its arguments: the half-planes of the
     cells, then each agent's position in its cell, the hulls of the λ = 1 cones at once, each
-    agent's λ and law, the cones at once."""
+    agent's λ and law, the cones at once (``lazy_cones``: each cone left as its
+    :class:`ConePose`, for a :class:`LazyCones` to build)."""
     planes_of = _convex_halfplanes_of(cells)
     done: list[tuple | None] = [None] * len(cells)  # (v, ω, goal used, cone or its (x, θ, y),
     scale: list[tuple[int, np.ndarray, np.ndarray, float]] = []  # tests, fitted); (k, ..., dist)
@@ -1216,6 +1260,10 @@ def _fitted_commands(xs, thetas, goals, cells, gains, max_iter, tol_m) -> list[U
         cone = (x, theta, x + lam * (goal - x)) if lam * dist >= min(dist, tol_m) else None
         done[k] = _turn_or_go(x, theta, goal, lam, cone, 0, gains)
     wanted = [k for k, item in enumerate(done) if isinstance(item[3], tuple)]
+    if lazy_cones:
+        return [UnicycleCommand(*item[:3], ConePose(*item[3]), *item[4:])
+                if isinstance(item[3], tuple) else UnicycleCommand(*item)
+                for item in done]  # fmt: skip
     cones = _cones([done[k][3] for k in wanted])
     out = [UnicycleCommand(*item) for item in done]
     for k, cone in zip(wanted, cones, strict=True):

@@ -20,6 +20,7 @@ from hypothesis import strategies as st
 from shapely.geometry import LineString, MultiPolygon, Point, Polygon
 
 from controllers.lowlevel import (
+    LazyCones,
     _convex_halfplanes,
     ice_cream_cone,
     unicycle_command,
@@ -169,6 +170,16 @@ def test_batched_unicycle_commands_equal_the_oracle(agents, data):
         ref = oracle_lowlevel.unicycle_command(xs[k], headings[k], goals[k], cells[k], **gains)
         same_command(cmd, ref)
         same_command(unicycle_command(xs[k], headings[k], goals[k], cells[k], **gains), ref)
+    # the cones left to a LazyCones: the same commands, and the same polygons once read
+    lazy = unicycle_commands(np.array(xs), np.array(headings), np.array(goals), cells,
+                             lazy_cones=True, **gains)  # fmt: skip
+    cones = LazyCones([cmd.cone for cmd in lazy])
+    assert len(cones) == len(batched)
+    for cmd, eager, cone in zip(lazy, batched, cones, strict=True):
+        assert (cmd.v, cmd.omega, cmd.iterations, cmd.fitted) == (eager.v, eager.omega,
+                                                                  eager.iterations, eager.fitted)
+        assert np.array_equal(cmd.goal_used, eager.goal_used)
+        assert cone.equals_exact(eager.cone, 0.0)  # to the bit
 
 
 @settings(max_examples=40, deadline=None)
