@@ -1231,21 +1231,35 @@ def _fitted_commands(xs, thetas, goals, cells, gains, max_iter, tol_m, lazy_cone
     agent's λ and law, the cones at once (``lazy_cones``: each cone left as its
     :class:`ConePose`, for a :class:`LazyCones` to build)."""
     planes_of = _convex_halfplanes_of(cells)
-    done: list[tuple | None] = [None] * len(cells)  # (v, ω, goal used, cone or its (x, θ, y),
-    scale: list[tuple[int, np.ndarray, np.ndarray, float]] = []  # tests, fitted); (k, ..., dist)
-    for k, cell in enumerate(cells):
-        x, goal, theta, planes = xs[k], goals[k], thetas[k], planes_of[k]
-        dist = float(np.hypot(*(goal - x)))
+    count = len(cells)
+    done: list[tuple | None] = [None] * count  # (v, ω, goal used, cone or its (x, θ, y),
+    #                                            tests, fitted)
+    # the convex cells' half-planes padded into (K, E, 2) normals (zero rows past a cell's
+    # edges, whose slack is +inf); the slacks and the supports are stacked matrix products,
+    # each slice the product of one cell's own matrices (the same numbers as cell by cell)
+    edges = [0 if planes is None else len(planes[1]) for planes in planes_of]
+    width = max(edges, default=0)
+    normals = np.zeros((count, max(width, 1), 2))
+    room = np.full((count, max(width, 1)), np.inf)  # the slacks, then the room
+    for k, planes in enumerate(planes_of):
         if planes is not None:
-            normals, offsets = planes
-            slack = offsets - normals @ x  # distances from x to the edges' lines
-            inside = bool(slack.min() > 0.0)
+            normals[k, : edges[k]] = planes[0]
+            room[k, : edges[k]] = planes[1]
+    valid = np.isfinite(room)
+    room = np.where(valid, room - (normals @ xs[:, :, None])[:, :, 0], np.inf)
+    inside_planes = (room.min(axis=1) > 0.0).tolist()
+    dists = np.hypot(goals[:, 0] - xs[:, 0], goals[:, 1] - xs[:, 1]).tolist()
+    scale: list[int] = []  # the agents whose λ has the closed form
+    for k, cell in enumerate(cells):
+        x, goal, theta, planes, dist = xs[k], goals[k], thetas[k], planes_of[k], dists[k]
+        if planes is not None:
+            inside = inside_planes[k]  # the distances from x to the edges' lines all > 0
         else:
             inside = bool(cell.contains(Point(x)))  # strictly: False on the boundary
         if dist <= DEGENERATE_RADIUS_M:  # at the goal: stay
             done[k] = (0.0, 0.0, x.copy(), (x, theta, x), 0, inside)
         elif inside and planes is not None:  # λ in closed form, below
-            scale.append((k, normals, slack, dist))
+            scale.append(k)
         else:
             lam, cone, iterations = 0.0, None, 0
             if inside:
@@ -1253,12 +1267,13 @@ def _fitted_commands(xs, thetas, goals, cells, gains, max_iter, tol_m, lazy_cone
                 shapely.prepare(region)
                 lam, cone, iterations = _pull_back(x, theta, goal, region, dist, max_iter, tol_m)
             done[k] = _turn_or_go(x, theta, goal, lam, cone, iterations, gains)
-    hulls = _cone_hulls([(xs[k], thetas[k], goals[k]) for k, *_ in scale], 64)
-    for (k, normals, slack, dist), hull in zip(scale, hulls, strict=True):
-        x, goal, theta = xs[k], goals[k], thetas[k]
-        lam = _largest_scale(normals, slack, hull - x)
-        cone = (x, theta, x + lam * (goal - x)) if lam * dist >= min(dist, tol_m) else None
-        done[k] = _turn_or_go(x, theta, goal, lam, cone, 0, gains)
+    if scale:
+        hulls = _cone_hulls([(xs[k], thetas[k], goals[k]) for k in scale], 64)
+        lams = _largest_scales(normals[scale], room[scale], hulls, xs[scale]).tolist()
+        for k, lam in zip(scale, lams, strict=True):
+            x, goal, theta, dist = xs[k], goals[k], thetas[k], dists[k]
+            cone = (x, theta, x + lam * (goal - x)) if lam * dist >= min(dist, tol_m) else None
+            done[k] = _turn_or_go(x, theta, goal, lam, cone, 0, gains)
     wanted = [k for k, item in enumerate(done) if isinstance(item[3], tuple)]
     if lazy_cones:
         return [UnicycleCommand(*item[:3], ConePose(*item[3]), *item[4:])
@@ -1360,6 +1375,26 @@ def _largest_scale(normals: np.ndarray, slack: np.ndarray, hull: np.ndarray) -> 
     if not binding.any():
         return 1.0
     return float(np.min(room[binding] / support[binding]))
+
+
+def _largest_scales(normals: np.ndarray, slack: np.ndarray, hulls: Sequence[np.ndarray],
+                    xs: np.ndarray) -> np.ndarray:  # fmt: skip
+    """:func:`_largest_scale` of K agents at once: normals (K, E, 2) and slack (K, E) padded
+    (zero normals and +inf slack past an agent's edges), ``hulls`` the K hulls (each (H, 2),
+    H <= 65, padded by repeating its last point: the maximum is the same), xs (K, 2). Every
+    number as the one-agent function computes it (the supports a stacked matrix product)."""
+    size = max(len(h) for h in hulls)
+    stacked = np.empty((len(hulls), size, 2))
+    for k, hull in enumerate(hulls):
+        stacked[k, : len(hull)] = hull
+        stacked[k, len(hull) :] = hull[-1]
+    stacked -= xs[:, None, :]
+    support = np.max(normals @ stacked.transpose(0, 2, 1), axis=2)  # (K, E) H_k
+    room = slack - 2.0 * DEGENERATE_RADIUS_M
+    binding = support > room
+    lam = np.min(np.where(binding, room / np.where(binding, support, 1.0), np.inf), axis=1)
+    lam = np.where(np.isinf(lam), 1.0, lam)
+    return np.where(np.any(room < 0.0, axis=1), 0.0, lam)
 
 
 def _pull_back(x, theta, goal, region, dist, max_iter, tol_m):
