@@ -720,57 +720,95 @@ def weighted_centroids(cells: Sequence[BaseGeometry], goals_xy, sigma_m: float,
         return out
     geoms = np.empty(k_cells, dtype=object)
     geoms[:] = cells
-    box = shapely.bounds(geoms).tolist()
-    areas = shapely.area(geoms).tolist()
+    box = shapely.bounds(geoms)
+    areas = shapely.area(geoms)
     simple = (shapely.get_type_id(geoms) == 3) & (shapely.get_num_interior_rings(geoms) == 0)
     simple &= shapely.is_valid(geoms)
-    sizes, origins = [], []
-    batch: list[int] = []  # cells for the closed form; their rings
-    rings_of: list[list[np.ndarray]] = []
-    ring_of_simple: list[int] = []
-    for k, cell in enumerate(cells):
-        minx, miny, maxx, maxy = box[k]
-        size = math.hypot(maxx - minx, maxy - miny)
-        origin = np.array([0.5 * (minx + maxx), 0.5 * (miny + maxy)])
-        sizes.append(size)
-        origins.append(origin)
-        scale = 1.0 + float(np.max(np.abs(origin)))
-        if size <= 1e-12 * scale:  # a point
-            out[k] = origin
-        elif areas[k] <= 1e-12 * size * size:  # a segment (or a polygon collapsed onto one)
-            pts = shapely.get_coordinates(cell.convex_hull)
-            d2 = np.sum((pts[:, None, :] - pts[None, :, :]) ** 2, axis=-1)
-            i, j = np.unravel_index(np.argmax(d2), d2.shape)
-            out[k] = _segment_centroid(pts[i], pts[j], goals[k], sigma)
-        elif simple[k]:
-            batch.append(k)
-            ring_of_simple.append(len(rings_of))
-            rings_of.append([])
-        else:
-            rings = _rings(cell)
+    sizes = np.array([math.hypot(w, h) for w, h in zip((box[:, 2] - box[:, 0]).tolist(),
+                                                         (box[:, 3] - box[:, 1]).tolist(),
+                                                         strict=True)])  # fmt: skip
+    origins = np.empty((k_cells, 2))
+    origins[:, 0] = 0.5 * (box[:, 0] + box[:, 2])
+    origins[:, 1] = 0.5 * (box[:, 1] + box[:, 3])
+    scale = 1.0 + np.max(np.abs(origins), axis=1)
+    point = sizes <= 1e-12 * scale
+    segment = ~point & (areas <= 1e-12 * sizes * sizes)  # or a polygon collapsed onto one
+    out[point] = origins[point]
+    for k in np.flatnonzero(segment).tolist():
+        pts = shapely.get_coordinates(cells[k].convex_hull)
+        d2 = np.sum((pts[:, None, :] - pts[None, :, :]) ** 2, axis=-1)
+        i, j = np.unravel_index(np.argmax(d2), d2.shape)
+        out[k] = _segment_centroid(pts[i], pts[j], goals[k], sigma)
+    rest = ~point & ~segment
+    if not (rest & ~simple).any():  # every cell left a valid polygon without holes
+        batch = np.flatnonzero(rest).tolist()
+        if not batch:
+            return out
+        a_all, b_all, counts = _simple_edges(geoms[batch])
+        ends = np.cumsum(counts).tolist()
+    else:
+        batch, rings_of, ring_of_simple = [], [], []  # cells for the closed form; their rings
+        for k in np.flatnonzero(rest).tolist():
+            if simple[k]:
+                batch.append(k)
+                ring_of_simple.append(len(rings_of))
+                rings_of.append([])
+                continue
+            rings = _rings(cells[k])
             if rings is None:
-                out[k] = _quadrature(cell, goals[k], sigma, rtol, size, origin)
+                out[k] = _quadrature(cells[k], goals[k], sigma, rtol, sizes[k], origins[k])
             else:
                 batch.append(k)
                 rings_of.append(rings)
-    if not batch:
-        return out
-    _simple_rings(geoms[[batch[r] for r in ring_of_simple]], [rings_of[r] for r in ring_of_simple])
-    counts = np.array([sum(len(r) - 1 for r in rings) for rings in rings_of])
-    tols = np.array([1e-3 * rtol * sizes[k] for k in batch])
+        if not batch:
+            return out
+        _simple_rings(geoms[[batch[r] for r in ring_of_simple]],
+                      [rings_of[r] for r in ring_of_simple])  # fmt: skip
+        counts = np.array([sum(len(r) - 1 for r in rings) for rings in rings_of])
+        a_all = np.concatenate([r[:-1] for rings in rings_of for r in rings])
+        b_all = np.concatenate([r[1:] for rings in rings_of for r in rings])
+        ends = np.cumsum(counts).tolist()
+    tols = 1e-3 * rtol * sizes[batch]
     centroids = np.empty((len(batch), 2))
     for lo in range(0, len(batch), _CELLS_AT_ONCE):  # the arrays of a group stay in cache
-        hi = lo + _CELLS_AT_ONCE
-        a = np.concatenate([r[:-1] for rings in rings_of[lo:hi] for r in rings])
-        b = np.concatenate([r[1:] for rings in rings_of[lo:hi] for r in rings])
-        centroids[lo:hi] = _closed_forms(a, b, counts[lo:hi], goals[batch[lo:hi]], sigma,
-                                         tols[lo:hi])  # fmt: skip
+        hi = min(lo + _CELLS_AT_ONCE, len(batch))
+        first, last = (ends[lo - 1] if lo else 0), ends[hi - 1]
+        centroids[lo:hi] = _closed_forms(a_all[first:last], b_all[first:last], counts[lo:hi],
+                                         goals[batch[lo:hi]], sigma, tols[lo:hi])  # fmt: skip
     for row, k in enumerate(batch):
         if np.isnan(centroids[row, 0]):
             out[k] = _quadrature(cells[k], goals[k], sigma, rtol, sizes[k], origins[k])
         else:
             out[k] = centroids[row]
     return out
+
+
+def _simple_edges(polygons: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """The edges of valid polygons without holes, each ring oriented counter-clockwise as
+    :func:`_simple_rings` orients it: (a, b, counts), a and b (E, 2) the edges' start and end
+    points, polygon after polygon (each in its ring's order), counts (K,) the edges of each.
+    The same arrays as the rings of :func:`_simple_rings` cut into edges and concatenated."""
+    coords, which = shapely.get_coordinates(polygons, return_index=True)
+    k_polys = len(polygons)
+    ends = np.searchsorted(which, np.arange(k_polys + 1))
+    x, y = coords[:, 0], coords[:, 1]
+    same = which[:-1] == which[1:]  # (x[m], y[m]) -> (x[m + 1], y[m + 1]) is an edge
+    cross = np.where(same, x[:-1] * y[1:] - x[1:] * y[:-1], 0.0)
+    size = np.where(same, np.abs(x[:-1] * y[1:]) + np.abs(x[1:] * y[:-1]), 0.0)
+    total = np.bincount(which[:-1], cross, k_polys)
+    scale = np.bincount(which[:-1], size, k_polys)
+    ccw = total > 0.0
+    for k in np.flatnonzero(~(np.abs(total) > 1e-9 * scale)).tolist():  # the sign uncertain
+        rx, ry = x[ends[k] : ends[k + 1]], y[ends[k] : ends[k + 1]]
+        ccw[k] = float(np.dot(rx[:-1], ry[1:]) - np.dot(rx[1:], ry[:-1])) > 0.0
+    counts = np.diff(ends) - 1  # a closed ring of L + 1 points has L edges
+    polygon = np.repeat(np.arange(k_polys), counts)
+    local = np.arange(len(polygon)) - np.repeat(np.cumsum(counts) - counts, counts)
+    lo, hi = ends[:-1][polygon], ends[1:][polygon]
+    forward = ccw[polygon]
+    a_idx = np.where(forward, lo + local, hi - 1 - local)  # reversed: the ring read backwards
+    b_idx = np.where(forward, lo + local + 1, hi - 2 - local)
+    return coords[a_idx], coords[b_idx], counts
 
 
 def _simple_rings(polygons: np.ndarray, into: list[list[np.ndarray]]) -> None:
