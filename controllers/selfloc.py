@@ -300,9 +300,15 @@ def constant_drag_fall(vz0: np.ndarray, k: np.ndarray | float, g: float, t: floa
     (``cosh(a + τ)/cosh a = e^τ (1 + r E)/(1 + r)`` with ``r = e^{−2a} = (1 − w)/(1 + w)``, and
     the same with ``r = −e^{−2b}`` for sinh). Returns ``(v(t), Δz = −s)`` (m/s, m).
     """
-    u0 = -np.asarray(vz0, float)
-    if np.any(u0 < 0):
+    if np.any(np.asarray(vz0, float) > 0):
         raise ValueError("constant_drag_fall needs vz0 <= 0 (falling or at rest)")
+    return _drag_fall(vz0, k, g, t)
+
+
+def _drag_fall(vz0: np.ndarray, k: np.ndarray | float, g: float, t: float
+               ) -> tuple[np.ndarray, np.ndarray]:  # fmt: skip
+    """:func:`constant_drag_fall` without the check of vz0."""
+    u0 = -np.asarray(vz0, float)
     v_t = np.sqrt(g / np.asarray(k, float))
     w = u0 / v_t
     tau = g * t / v_t
@@ -319,6 +325,7 @@ def constant_drag_fall(vz0: np.ndarray, k: np.ndarray | float, g: float, t: floa
 LATE, EARLY, BRAKED = 0, 1, 2
 _N_LANES = 3
 _BRAKE_STEP = 1e-3  # m/s
+_FLOAT_MAX = np.finfo(float).max
 
 
 class SinkModel:
@@ -390,6 +397,7 @@ class SinkModel:
         #: solve the constant-drag lanes in closed form (False: RK4 substeps for every lane,
         #: the reference of the tests)
         self.closed_form = True
+        self._inflation_s, self._brake_max = float(params.inflation_s), params.brake_max
 
     @property
     def air_velocity(self) -> np.ndarray:
@@ -443,77 +451,94 @@ class SinkModel:
         Returns ``dz`` (N,) the predicted height change (m, without wind) and ``var`` (N,) the
         extra z variance (m²) from the unknown moment of a deployment inside the step.
         """
-        p = self.params
         n = self.n
         before = np.asarray(phase_before).astype(int).reshape(-1)
         after = np.asarray(phase_after).astype(int).reshape(-1)
-        brake = np.clip(np.asarray(brake, float).reshape(-1), 0.0, p.brake_max)
+        brake = np.asarray(brake, float).reshape(-1)
         if before.shape != (n,) or after.shape != (n,) or brake.shape != (n,):
             raise ValueError(f"phase_before, phase_after and brake must have shape ({n},)")
         if not dt > 0:
             raise ValueError(f"dt must be > 0, not {dt!r}")
+        return self._predict(before, after, brake, dt)
+
+    def _predict(self, before: np.ndarray, after: np.ndarray, brake: np.ndarray, dt: float
+                 ) -> tuple[np.ndarray, np.ndarray]:  # fmt: skip
+        """:meth:`predict` on validated arguments (int phases (N,), brake (N,), dt > 0)."""
+        p = self.params
+        inflation_s, brake_max = self._inflation_s, self._brake_max
+        brake = np.clip(brake, 0.0, brake_max)
         eps = 1e-9 * (1.0 + abs(self.t) + dt)
         known_at = p.deploy_time if p.deploy_time >= 0 else None  # s after the plant's start
         age = self.age
         # the reported phase overrides the onboard clock
         age[before == PHASE_FREE_FALL] = np.nan
-        unseen = np.isnan(age[:, LATE]) & np.isin(before, (PHASE_OPENING, PHASE_OPEN))
-        since = self.t - known_at if known_at is not None and known_at <= self.t + eps else 0.0
-        age[unseen & (before == PHASE_OPENING)] = since  # deployment not seen: known, or now
-        age[unseen & (before == PHASE_OPEN)] = p.inflation_s
-        open_now = before == PHASE_OPEN
-        age[open_now] = np.maximum(np.nan_to_num(age[open_now], nan=p.inflation_s), p.inflation_s)
-        deploying = (before == PHASE_FREE_FALL) & np.isin(after, (PHASE_OPENING, PHASE_OPEN))
+        opening, open_now = before == PHASE_OPENING, before == PHASE_OPEN
+        unseen = np.isnan(age[:, LATE]) & (opening | open_now)
+        if unseen.any():
+            since = self.t - known_at if known_at is not None and known_at <= self.t + eps else 0.0
+            age[unseen & opening] = since  # deployment not seen: known, or now
+            age[unseen & open_now] = inflation_s
+        if open_now.any():
+            a = age[open_now]
+            age[open_now] = np.maximum(np.where(np.isnan(a), inflation_s, a), inflation_s)
+        deploying = (before == PHASE_FREE_FALL) & ((after == PHASE_OPENING) | (after == PHASE_OPEN))
         scheduled = (known_at is not None) and (self.t - eps < known_at <= self.t + dt + eps)
-        exact = deploying & scheduled
-        guess = deploying & ~exact
-        if scheduled:
+        guess = np.zeros(self.n, bool) if scheduled else deploying
+        if scheduled and deploying.any():
             # the switch at the known instant inside the step (negative age = still closed)
-            age[exact] = -min(max(known_at - self.t, 0.0), dt)
-        age[guess, EARLY] = 0.0  # the EARLY hypothesis: deployed at the start of this step
+            age[deploying] = -min(max(known_at - self.t, 0.0), dt)
+        guessed = guess.any()
+        if guessed:
+            age[guess, EARLY] = 0.0  # the EARLY hypothesis: deployed at the start of this step
         landed = before == PHASE_LANDED
 
-        lane_brake = np.stack([brake, brake, brake], axis=1)
-        shift = np.where(brake + _BRAKE_STEP <= p.brake_max, _BRAKE_STEP, -_BRAKE_STEP)
+        lane_brake = brake[:, None].repeat(_N_LANES, axis=1)
+        shift = np.where(brake + _BRAKE_STEP <= brake_max, _BRAKE_STEP, -_BRAKE_STEP)
         lane_brake[:, BRAKED] += shift
         # keep the BRAKED lane's memory consistent when the sign of its brake shift flips
         flip = shift != self._shift
-        self.vz[flip, BRAKED] = 2 * self.vz[flip, LATE] - self.vz[flip, BRAKED]
+        if flip.any():
+            self.vz[flip, BRAKED] = 2 * self.vz[flip, LATE] - self.vz[flip, BRAKED]
         self._shift = shift
         m = int(p.substeps)
         h = dt / m
         v_t = np.maximum(p.v_open - lane_brake, p.brake_min_fraction * p.v_open)
         braked = 2.0 * p.mass * p.g / (p.rho * v_t * v_t)
         base = np.where(np.isnan(age), -np.inf, age)  # -inf: closed for the whole step
-        open_now2 = np.broadcast_to(open_now[:, None], base.shape)
+        open_now2 = open_now[:, None].repeat(_N_LANES, axis=1)
         # first substep at whose start the canopy is open (the plant's open flag), as a
-        # fraction of the step
-        with np.errstate(invalid="ignore"):
-            first = np.ceil((p.inflation_s - eps - base) / h)
-        first = np.where(open_now2, 0.0, np.maximum(np.nan_to_num(first, nan=np.inf), 0))
+        # fraction of the step (never NaN: base is finite or -inf; +inf -> the largest float,
+        # as nan_to_num gives it)
+        first = np.ceil((inflation_s - eps - base) / h)
+        first = np.where(open_now2, 0.0, np.maximum(np.minimum(first, _FLOAT_MAX), 0.0))
         opens = first / m  # > 1: not within this step
         vz = self.vz.copy()
-        z = np.zeros_like(vz)
         # lanes whose drag area is the same through the step: open (by the phase or by the
         # clock from the first substep on), or closed and staying so; landed lanes do not move
-        open_all = open_now2 | (base >= p.inflation_s - eps)
+        open_all = open_now2 | (base >= inflation_s - eps)
         steady = open_all | (base + dt < 0)
-        moving = ~np.broadcast_to(landed[:, None], base.shape)
+        moving = ~landed[:, None]
         exact_lanes = moving & steady & (vz <= 0.0) & self.closed_form  # falling or at rest
-        if exact_lanes.any():
-            cda = np.where(open_all, braked, p.cda_closed)[exact_lanes]
-            k = p.rho * cda / (2.0 * p.mass)
-            vz[exact_lanes], z[exact_lanes] = constant_drag_fall(vz[exact_lanes], k, p.g, dt)
-        # RK4 substeps for the rest: a drag area that changes inside the step (inflation, a
-        # deployment at a known instant), or a lane rising relative to the air
-        rk4 = moving & ~exact_lanes
-        if rk4.any():
-            vz[rk4], z[rk4] = self._rk4(base[rk4], braked[rk4], open_now2[rk4], vz[rk4], dt,
-                                        eps)  # fmt: skip
-        z[landed] = 0.0
+        if exact_lanes.all():  # the common step: every lane in closed form, no mask
+            k = p.rho * np.where(open_all, braked, p.cda_closed) / (2.0 * p.mass)
+            vz, z = _drag_fall(vz, k, p.g, dt)
+        else:
+            z = np.zeros_like(vz)
+            if exact_lanes.any():
+                cda = np.where(open_all, braked, p.cda_closed)[exact_lanes]
+                k = p.rho * cda / (2.0 * p.mass)
+                vz[exact_lanes], z[exact_lanes] = _drag_fall(vz[exact_lanes], k, p.g, dt)
+            # RK4 substeps for the rest: a drag area that changes inside the step (inflation, a
+            # deployment at a known instant), or a lane rising relative to the air
+            rk4 = moving & ~exact_lanes
+            if rk4.any():
+                vz[rk4], z[rk4] = self._rk4(base[rk4], braked[rk4], open_now2[rk4], vz[rk4], dt,
+                                            eps)  # fmt: skip
+            # (landed lanes are not moved: their z stays 0)
         age += dt
-        age[guess, LATE] = 0.0  # the clock of the nominal hypothesis starts now
-        age[guess, BRAKED] = 0.0
+        if guessed:
+            age[guess, LATE] = 0.0  # the clock of the nominal hypothesis starts now
+            age[guess, BRAKED] = 0.0
         vz[landed | (after == PHASE_LANDED)] = 0.0
         self.vz = vz
         self.age = age
