@@ -72,6 +72,7 @@ __all__ = [
     "metropolis_hastings_weights",
     "wls_consensus",
     "wls_consensus_centroid",
+    "wls_consensus_centroid_blocks",
 ]
 
 
@@ -133,6 +134,8 @@ def _labels(n: int, edges: np.ndarray) -> tuple[np.ndarray, int]:
     the cost of building a sparse matrix; scipy's connected_components where it has not
     converged after :data:`_PROPAGATION_ROUNDS` rounds."""
     label = np.arange(n)
+    if not len(edges):  # every agent its own component, numbered as itself
+        return label, n
     a, b = edges[:, 0], edges[:, 1]
     for _ in range(_PROPAGATION_ROUNDS if len(edges) else 0):
         lowest = np.minimum(label[a], label[b])
@@ -326,12 +329,24 @@ class _Limit(NamedTuple):
 def _limit(info: np.ndarray, info_vec: np.ndarray, known: np.ndarray, labels: np.ndarray,
            n_comp: int) -> _Limit:  # fmt: skip
     """P_Cj = (sum_{m in C} F_0[m, j])^-1, x_Cj = P_Cj sum_{m in C} a_0[m, j] for every
-    component C and agent j known in C, from the known blocks only: the blocks are sorted by
-    (C, j, m) and summed per (C, j) in the order of m (the order of a sum over the agents)."""
+    component C and agent j known in C, from the known blocks only (:func:`_limit_blocks`)."""
     m, j = np.nonzero(known)
+    return _limit_blocks(info[m, j], info_vec[m, j], m, j, labels, n_comp)
+
+
+def _limit_blocks(info: np.ndarray, info_vec: np.ndarray, m: np.ndarray, j: np.ndarray,
+                  labels: np.ndarray, n_comp: int) -> _Limit:  # fmt: skip
+    """:func:`_limit` from the known blocks ``info[p] = F_0[m[p], j[p]]`` (and ``info_vec``),
+    (m, j) in row-major order (np.nonzero's): the blocks are sorted by (C, j, m) and summed per
+    (C, j) in the order of m (the order of a sum over the agents). Without links (every agent
+    its own component) the blocks are already in that order, each (C, j) one block."""
     if m.size == 0:
         empty = np.zeros(0, dtype=np.intp)
         return _Limit(empty, empty, np.zeros((0, 3)), np.zeros((0, 3, 3)))
+    if n_comp == len(labels):  # no links: labels are the agents, one block per (C, j)
+        p = np.linalg.inv(info)
+        x = np.einsum("jab,jb->ja", p, info_vec)
+        return _Limit(m, j, x, _symmetric(p))
     c = labels[m]
     s = np.lexsort((m, j, c))
     m, j, c = m[s], j[s], c[s]
@@ -339,8 +354,8 @@ def _limit(info: np.ndarray, info_vec: np.ndarray, known: np.ndarray, labels: np
     first[1:] = (c[1:] != c[:-1]) | (j[1:] != j[:-1])
     starts = np.flatnonzero(first)
     counts = np.diff(np.append(starts, len(c)))
-    p = np.linalg.inv(_segment_sums(info[m, j], starts, counts))  # (G, 3, 3)
-    x = np.einsum("jab,jb->ja", p, _segment_sums(info_vec[m, j], starts, counts))
+    p = np.linalg.inv(_segment_sums(info[s], starts, counts))  # (G, 3, 3)
+    x = np.einsum("jab,jb->ja", p, _segment_sums(info_vec[s], starts, counts))
     return _Limit(c[starts], j[starts], x, _symmetric(p))
 
 
@@ -424,19 +439,51 @@ def wls_consensus_centroid(
     assert known.shape == (n, n), known.shape
     assert info.shape == (n, n, 3, 3), info.shape
     assert info_vec.shape == (n, n, 3), info_vec.shape
+    m, j = np.nonzero(known)
+    return _limit_centroid(info[m, j], info_vec[m, j], m, j, links, n)
+
+
+def wls_consensus_centroid_blocks(info: np.ndarray, info_vec: np.ndarray, known: np.ndarray,
+                                  links: np.ndarray, iterations: int) -> ConsensusResult:
+    """:func:`wls_consensus_centroid` from the known blocks only: ``info`` (M, 3, 3) and
+    ``info_vec`` (M, 3) are the blocks of :func:`wls_consensus_centroid`'s arguments at
+    ``np.nonzero(known)`` (in that order), which spares the caller the dense (N, N, 3, 3)
+    arrays; the result is the same, to the bit."""
+    known = np.asarray(known, dtype=bool)
+    n = known.shape[0]
+    if not np.all(np.diag(known)):
+        raise ValueError(f"every agent must know itself; agents {np.flatnonzero(~np.diag(known))}")
+    m, j = np.nonzero(known)
+    assert info.shape == (len(m), 3, 3) and info_vec.shape == (len(m), 3), (info.shape, len(m))
+    if _iterations(iterations) > 0 or n == 0:
+        dense_info = np.zeros((n, n, 3, 3))
+        dense_vec = np.zeros((n, n, 3))
+        dense_info[m, j] = info
+        dense_vec[m, j] = info_vec
+        return wls_consensus_centroid(dense_info, dense_vec, known, links, iterations)
+    return _limit_centroid(np.asarray(info, float), np.asarray(info_vec, float), m, j, links, n)
+
+
+def _limit_centroid(info: np.ndarray, info_vec: np.ndarray, m: np.ndarray, j: np.ndarray,
+                    links: np.ndarray, n: int) -> ConsensusResult:  # fmt: skip
+    """The consensus limit and its centroids from the known blocks (at (m, j), row-major)."""
     labels, n_comp = _labels(n, _edges(n, links))
-    limit = _limit(info, info_vec, known, labels, n_comp)
+    limit = _limit_blocks(info, info_vec, m, j, labels, n_comp)
     mean, cov, comp_known = limit.dense(n_comp, n)
     centroid, centroid_cov = _centroid_rows(limit.comp, limit.mean, limit.cov, n_comp)
-    return ConsensusResult(mean[labels], cov[labels], comp_known[labels],
-                           limit.n_hat(labels, n_comp), centroid[labels],
-                           centroid_cov[labels])  # fmt: skip
+    n_hat = limit.n_hat(labels, n_comp)
+    if n_comp == n:  # no links: the component rows are the agents' rows
+        return ConsensusResult(mean, cov, comp_known, n_hat, centroid, centroid_cov)
+    return ConsensusResult(mean[labels], cov[labels], comp_known[labels], n_hat,
+                           centroid[labels], centroid_cov[labels])  # fmt: skip
 
 
 def _centroid_rows(rows: np.ndarray, mean: np.ndarray, cov: np.ndarray, n_rows: int
                    ) -> tuple[np.ndarray, np.ndarray]:  # fmt: skip
     """The inverse-covariance-weighted mean of the blocks of every row: ``rows`` (M,) sorted,
     every row 0..n_rows-1 present; a row of one block takes that block."""
+    if len(rows) == n_rows:  # every row one block: its own
+        return mean.copy(), cov.copy()
     info = np.linalg.inv(cov)  # (M, 3, 3)
     vec = np.einsum("pab,pb->pa", info, mean)
     starts = np.searchsorted(rows, np.arange(n_rows))

@@ -48,7 +48,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from .consensus import wls_consensus_centroid
+from .consensus import wls_consensus_centroid_blocks
 from .selfloc import SelfLocalization, SelfLocConfig
 from .signals import Beliefs, LocalizationInputs
 
@@ -241,14 +241,11 @@ class Localization:
         mean_pre, cov_pre, known_pre = mean, cov, known.copy()
 
         # 4. distributed WLS consensus in information form (only the known blocks are used)
-        info = np.zeros((n, n, 3, 3))
-        info_vec = np.zeros((n, n, 3))
         kr, kc = np.nonzero(known)
         blocks = np.linalg.inv(cov[kr, kc])
-        info[kr, kc] = blocks
-        info_vec[kr, kc] = np.einsum("pkl,pl->pk", blocks, mean[kr, kc])
-        consensus = wls_consensus_centroid(info, info_vec, known, inputs.links,
-                                           cfg.consensus_iterations)  # fmt: skip
+        info_vec = np.einsum("pkl,pl->pk", blocks, mean[kr, kc])
+        consensus = wls_consensus_centroid_blocks(blocks, info_vec, known, inputs.links,
+                                                  cfg.consensus_iterations)  # fmt: skip
         mean_post, cov_post, known_post = consensus.mean, consensus.cov, consensus.known
         # 5. fusion rule
         if cfg.fusion == "covariance-intersection":

@@ -170,34 +170,47 @@ def wrap_angle(a: np.ndarray | float) -> np.ndarray:
     return np.where(w >= np.pi, -np.pi, w)  # the modulo can round up to 2π
 
 
-def _phi(z: np.ndarray) -> np.ndarray:
-    return np.exp(-0.5 * z * z) / np.sqrt(2 * np.pi)
+_SQRT_2PI = np.sqrt(2 * np.pi)
 
 
-def clipped_normal_moments(mu: np.ndarray, sigma: np.ndarray | float, lo: float, hi: float
+def clipped_normal_moments(mu: np.ndarray, sigma: np.ndarray | float,
+                           lo: np.ndarray | float, hi: np.ndarray | float
                            ) -> tuple[np.ndarray, np.ndarray]:  # fmt: skip
     """Mean and variance of ``clip(mu + sigma n, lo, hi)``, ``n ~ N(0, 1)`` (closed form).
 
-    mu : (...) ; sigma >= 0 scalar or (...); lo < hi finite. With sigma = 0: (clip(mu), 0).
+    mu : (...) ; sigma >= 0 scalar or (...); lo < hi finite, scalars or broadcasting with mu
+    (e.g. one bound per column). With sigma = 0: (clip(mu), 0).
     """
     mu = np.asarray(mu, float)
     sigma = np.broadcast_to(np.asarray(sigma, float), mu.shape)
+    pos = sigma > 0
+    if pos.all():  # no subsetting
+        m, s, lo_p, hi_p = mu, sigma, lo, hi
+    elif not pos.any():
+        return np.clip(mu, lo, hi), np.zeros_like(mu)
+    else:
+        m, s = mu[pos], sigma[pos]
+        lo_p, hi_p = (np.broadcast_to(np.asarray(b, float), mu.shape)[pos] for b in (lo, hi))
+    # both tails at once: [a, b] = ([lo, hi] - m) / s, their Φ and φ
+    lohi = np.array([lo_p, hi_p], float)
+    ab = (lohi.reshape((2,) + (1,) * (m.ndim + 1 - lohi.ndim) + lohi.shape[1:]) - m) / s
+    pab = ndtr(ab)
+    fab = np.exp(-0.5 * ab * ab) / _SQRT_2PI
+    (a, b), (pa, pb), (fa, fb) = ab, pab, fab
+    inside = pb - pa
+    above = 1 - pb
+    df = fa - fb
+    mean = lo_p * pa + hi_p * above + m * inside + s * df
+    # E[(m + s z)^2 ; a < z < b] with ∫ z² φ = [Φ − z φ]
+    second = (lo_p * lo_p * pa + hi_p * hi_p * above + m * m * inside + 2 * m * s * df
+              + s * s * (inside + a * fa - b * fb))  # fmt: skip
+    var = np.maximum(second - mean * mean, 0.0)
+    if pos.all():
+        return mean, var
     out_mean = np.clip(mu, lo, hi)
     out_var = np.zeros_like(mu)
-    pos = sigma > 0
-    if not np.any(pos):
-        return out_mean, out_var
-    m, s = mu[pos], sigma[pos]
-    a, b = (lo - m) / s, (hi - m) / s
-    pa, pb = ndtr(a), ndtr(b)
-    fa, fb = _phi(a), _phi(b)
-    inside = pb - pa
-    mean = lo * pa + hi * (1 - pb) + m * inside + s * (fa - fb)
-    # E[(m + s z)^2 ; a < z < b] with ∫ z² φ = [Φ − z φ]
-    second = (lo * lo * pa + hi * hi * (1 - pb) + m * m * inside + 2 * m * s * (fa - fb)
-              + s * s * (inside + a * fa - b * fb))  # fmt: skip
     out_mean[pos] = mean
-    out_var[pos] = np.maximum(second - mean * mean, 0.0)
+    out_var[pos] = var
     return out_mean, out_var
 
 
@@ -271,6 +284,30 @@ def unicycle_arc(theta: np.ndarray, v: np.ndarray, omega: np.ndarray,
         dx=dx, dy=dy, dx_dtheta=-dy, dy_dtheta=dx, dx_dv=dt * k * c, dy_dv=dt * k * s,
         dx_domega=0.5 * v * dt * dt * (dk * c - k * s),
         dy_domega=0.5 * v * dt * dt * (dk * s + k * c),
+    )  # fmt: skip
+
+
+_EPS = np.finfo(float).eps
+
+
+def _arc(theta: np.ndarray, v: np.ndarray, omega: np.ndarray, dt: np.ndarray) -> Arc:
+    """:func:`unicycle_arc` of arrays of one shape (no broadcasting), with np.sinc inlined
+    (its arithmetic: sin(π x) / (π x), eps where π x = 0)."""
+    half = 0.5 * omega * dt
+    y = np.pi * (half / np.pi)
+    y = np.where(y, y, _EPS)
+    k = np.sin(y) / y  # sin(half)/half
+    small = np.abs(half) < 1e-4
+    safe = np.where(small, 1.0, half)
+    # dk/dhalf = (half cos half − sin half) / half², series −half/3 + half³/30 near 0
+    dk = np.where(small, -half / 3 + half**3 / 30, (safe * np.cos(safe) - np.sin(safe)) / safe**2)
+    c, s = np.cos(theta + half), np.sin(theta + half)
+    dx = v * dt * k * c
+    dy = v * dt * k * s
+    w = 0.5 * v * dt * dt
+    return Arc(
+        dx=dx, dy=dy, dx_dtheta=-dy, dy_dtheta=dx, dx_dv=dt * k * c, dy_dv=dt * k * s,
+        dx_domega=w * (dk * c - k * s), dy_domega=w * (dk * s + k * c),
     )  # fmt: skip
 
 
@@ -638,12 +675,14 @@ def _mv(A: np.ndarray, v: np.ndarray) -> np.ndarray:
     return (A @ v[..., None])[..., 0]
 
 
-def _joseph(P: np.ndarray, K: np.ndarray, cols: slice, R: np.ndarray) -> np.ndarray:
+def _joseph(P: np.ndarray, K: np.ndarray, cols: slice, R: np.ndarray,
+            eye: np.ndarray | None = None) -> np.ndarray:  # fmt: skip
     """Joseph-form posterior covariance ``(I − K H) P (I − K H)ᵀ + K R Kᵀ`` of stacked filters
     (n, d, d) with gains K (n, d, m) and a selection ``H = I[cols]`` (m rows of the identity),
-    as filterpy's KalmanFilter / ExtendedKalmanFilter update computes it."""
+    as filterpy's KalmanFilter / ExtendedKalmanFilter update computes it (``eye``: the stacked
+    identity of P's shape, if the caller holds one)."""
     d = P.shape[-1]
-    i_kh = np.broadcast_to(np.eye(d), P.shape).copy()
+    i_kh = (np.broadcast_to(np.eye(d), P.shape) if eye is None else eye).copy()
     i_kh[:, :, cols] -= K  # I − K H, with K H = K in the selected columns, 0 elsewhere
     return i_kh @ P @ np.swapaxes(i_kh, 1, 2) + (K @ R) @ np.swapaxes(K, 1, 2)
 
@@ -709,6 +748,15 @@ class SelfLocalization:
         self._x_prior, self._P_prior = self._x.copy(), self._P.copy()
         #: per-agent views (``filters[i].x``, ``filters[i].P``) into the batched state
         self.filters = [_AgentFilter(self, i) for i in range(n)]
+        self._eye = np.eye(d)
+        self._eye_stack = np.broadcast_to(self._eye, (n, d, d)).copy()  # copied, never written
+        # the commands' noise σ and bounds: (v, ω, brake) for the unicycle, the brake for both
+        sink = cfg.sink
+        self._cmd_sigma = np.array([cfg.noise_fraction * cfg.v_max,
+                                    cfg.noise_fraction * cfg.omega_max,
+                                    cfg.noise_fraction * sink.brake_max])  # fmt: skip
+        self._cmd_lo = np.array([0.0, -cfg.omega_max, 0.0])
+        self._cmd_hi = np.array([cfg.v_max, cfg.omega_max, sink.brake_max])
         self._r_gps = cfg.gps_sigma_m**2 * np.eye(3)
         self._r_compass = np.array([[cfg.compass_sigma_rad**2]])
         nan = np.full(n, np.nan)
@@ -776,10 +824,12 @@ class SelfLocalization:
         """(N,) variances of the heading estimates (rad²), for who tracks these agents."""
         return self._P[:, ITHETA, ITHETA].copy()
 
-    def _set(self, rows: np.ndarray | slice, x: np.ndarray, P: np.ndarray) -> None:
+    def _set(self, rows: np.ndarray | slice, x: np.ndarray, P: np.ndarray,
+             own: bool = False) -> None:  # fmt: skip
         """Store the states of ``rows`` with the heading wrapped (0 for the linear kind) and
-        the covariances symmetrized."""
-        x = x.copy()
+        the covariances symmetrized (``own``: x is the caller's scratch, wrapped in place)."""
+        if not own:
+            x = x.copy()
         x[:, ITHETA] = _wrap(x[:, ITHETA]) if self.unicycle else 0.0
         self._x[rows] = x
         self._P[rows] = _symmetrize(P)
@@ -791,7 +841,7 @@ class SelfLocalization:
         if phase.shape != (self.n,):
             raise ValueError(f"{name} of shape {phase.shape}, expected ({self.n},)")
         phase = phase.astype(int)
-        if np.any((phase < 0) | (phase > 3)):
+        if ((phase < 0) | (phase > 3)).any():
             raise ValueError(f"{name} must hold phases 0..3")
         return phase
 
@@ -814,50 +864,61 @@ class SelfLocalization:
         u = np.asarray(commands, float)
         if u.shape != (n, 3):
             raise ValueError(f"commands of shape {u.shape}, expected ({n}, 3)")
-        if not np.all(np.isfinite(u)):
+        if not np.isfinite(u).all():
             raise ValueError("commands must be finite")
         before = self._check_phases(phase_before, "phase_before")
         after = self._check_phases(phase_after, "phase_after")
-        sink = cfg.sink
         landed = before == PHASE_LANDED
         landing = ~landed & (after == PHASE_LANDED)
+        any_landed, any_landing = landed.any(), landing.any()
 
+        # the mean and variance of the applied (noisy, saturated) commands: v, ω and the brake
+        # at once for the unicycle, the brake for the linear kind
+        if self.unicycle:
+            u_mean, u_var = clipped_normal_moments(u, self._cmd_sigma, self._cmd_lo,
+                                                   self._cmd_hi)  # fmt: skip
+            b_mean, b_var = u_mean[:, 2], u_var[:, 2]
+        else:
+            b_mean, b_var = clipped_normal_moments(u[:, 2], self._cmd_sigma[2], 0.0,
+                                                   self._cmd_hi[2])  # fmt: skip
         # vertical: the onboard drag model with the mean applied brake
-        sigma_b = cfg.noise_fraction * sink.brake_max
-        b_mean, b_var = clipped_normal_moments(u[:, 2], sigma_b, 0.0, sink.brake_max)
-        dz, var_phase = self.sink.predict(before, after, b_mean, dt)
+        dz, var_phase = self.sink._predict(before, after, b_mean, dt)
         var_z = var_phase + self.sink.dz_dbrake**2 * b_var
 
         # the part [start, end] of the step (fractions) with the canopy open
-        opened = (before != PHASE_OPEN) & (after == PHASE_OPEN)
-        late, early = self.sink.open_from, self.sink.open_from_early
-        unknown = opened & (late > 1.0 + 1e-9)  # opened although the clock says not yet
-        start = np.where(before == PHASE_OPEN, 0.0, np.where(opened, np.minimum(late, 1.0), 1.0))
-        start_early = np.where(opened, np.minimum(early, 1.0), start)
-        start_early = np.where(unknown, 0.0, start_early)
-        x = self.x
-        P = self.P
+        was_open = before == PHASE_OPEN
+        opened = ~was_open & (after == PHASE_OPEN)
+        if opened.any():
+            late, early = self.sink.open_from, self.sink.open_from_early
+            unknown = opened & (late > 1.0 + 1e-9)  # opened although the clock says not yet
+            start = np.where(was_open, 0.0, np.where(opened, np.minimum(late, 1.0), 1.0))
+            start_early = np.where(opened, np.minimum(early, 1.0), start)
+            start_early = np.where(unknown, 0.0, start_early)
+        else:
+            start = np.where(was_open, 0.0, 1.0)
+            start_early = start
+        x = self._x
+        P = self._P
         end = np.ones(n)
-        end_var = np.zeros(n)
-        if np.any(landing):  # the fall stopped at the ground: the fraction z_prior / |Δz|
+        # variance of the duration (fraction²): the deployment hypotheses and the touchdown
+        duration_var = (start_early - start) ** 2 / 3.0
+        if any_landing:  # the fall stopped at the ground: the fraction z_prior / |Δz|
+            end_var = np.zeros(n)
             fall = np.maximum(-dz[landing], 1e-9)
             end[landing] = np.clip(x[landing, IZ] / fall, 0.0, 1.0)
             end_var[landing] = P[landing, IZ, IZ] / fall**2
-        duration = np.maximum(end - start, 0.0)
-        moving = duration > 0
+            duration = np.maximum(end - start, 0.0)
+            duration_var = duration_var + np.where((duration > 0) | landing, end_var, 0.0)
+        else:
+            duration = np.maximum(end - start, 0.0)
         dt_eff = dt * duration
-        # variance of the duration (fraction²): the deployment hypotheses and the touchdown
-        duration_var = (start_early - start) ** 2 / 3.0 + np.where(moving | landing, end_var, 0.0)
 
         d = self.dim
         delta = np.zeros((n, d))
-        F = np.broadcast_to(np.eye(d), (n, d, d)).copy()
-        Q = np.zeros((n, d, d))
+        F = self._eye_stack.copy()
         if self.unicycle:
-            sv, sw = cfg.noise_fraction * cfg.v_max, cfg.noise_fraction * cfg.omega_max
-            v_mean, v_var = clipped_normal_moments(u[:, 0], sv, 0.0, cfg.v_max)
-            w_mean, w_var = clipped_normal_moments(u[:, 1], sw, -cfg.omega_max, cfg.omega_max)
-            arc = unicycle_arc(x[:, ITHETA], v_mean, w_mean, dt_eff)
+            v_mean, w_mean = u_mean[:, 0], u_mean[:, 1]
+            arc = _arc(x[:, ITHETA], v_mean, w_mean, dt_eff)
             delta[:, IX], delta[:, IY] = arc.dx, arc.dy
             delta[:, ITHETA] = w_mean * dt_eff
             F[:, IX, ITHETA] = arc.dx_dtheta
@@ -866,17 +927,19 @@ class SelfLocalization:
             G[:, IX, 0], G[:, IY, 0] = arc.dx_dv, arc.dy_dv
             G[:, IX, 1], G[:, IY, 1] = arc.dx_domega, arc.dy_domega
             G[:, ITHETA, 1] = dt_eff
-            Q += np.einsum("nik,nk,njk->nij", G, np.stack([v_var, w_var], axis=1), G)
+            Q = np.einsum("nik,nk,njk->nij", G, np.ascontiguousarray(u_var[:, :2]), G)
             speed = v_mean
             Q[:, ITHETA, ITHETA] += (w_mean * dt) ** 2 * duration_var
         else:
+            Q = np.zeros((n, d, d))
             sv = cfg.noise_fraction * cfg.v_max
             u_mean, u_cov = norm_saturated_moments(u[:, :2], sv, cfg.v_max)
             delta[:, :2] = u_mean * dt_eff[:, None]
             Q[:, :2, :2] += u_cov * (dt_eff**2)[:, None, None]
             speed = np.linalg.norm(u_mean, axis=1)
-        for k in (IX, IY):
-            Q[:, k, k] += (cfg.wind_sigma_mps * dt * end) ** 2 + (speed * dt) ** 2 * duration_var
+        q_xy = (cfg.wind_sigma_mps * dt * end) ** 2 + (speed * dt) ** 2 * duration_var
+        Q[:, IX, IX] += q_xy
+        Q[:, IY, IY] += q_xy
         delta[:, IZ] = dz
         Q[:, IZ, IZ] += (cfg.wind_sigma_mps * dt) ** 2 + var_z
         if d > N_STATE:  # the mean wind carries the agent over the airborne part of the step
@@ -884,20 +947,21 @@ class SelfLocalization:
             if self.unicycle:  # the EKF applies the increment (the KF applies F to x)
                 delta[:, IX:IY + 1] += (dt * end)[:, None] * x[:, WIND]
             Q[:, IWX, IWX] = Q[:, IWY, IWY] = cfg.wind_walk_mps**2 * dt
-        delta[landed] = 0.0
-        Q[landed] = 0.0
-        F[landed] = np.eye(d)
+        if any_landed:
+            delta[landed] = 0.0
+            Q[landed] = 0.0
+            F[landed] = self._eye
 
         # filterpy's predict for every agent at once: x = F x + B u (KF, B = I) or x + u (the
         # EKF's exact increment), P = F P Fᵀ + Q
         x_new = x + delta if self.unicycle else _mv(F, x) + delta
         P_new = F @ P @ np.swapaxes(F, 1, 2) + Q
-        if np.any(landing):  # on the ground: z = 0, known
+        if any_landing:  # on the ground: z = 0, known
             x_new[landing, IZ] = 0.0
             P_new[landing, IZ, :] = 0.0
             P_new[landing, :, IZ] = 0.0
             P_new[landing, IZ, IZ] = LANDED_Z_VAR
-        self._set(slice(None), x_new, P_new)
+        self._set(slice(None), x_new, P_new, own=True)
         self._x_prior, self._P_prior = self._x.copy(), self._P.copy()
 
     # ------------------------------------------------------------------------- update
@@ -920,14 +984,15 @@ class SelfLocalization:
         compass = np.asarray(compass, float)
         if gps.shape != (n, 3) or valid.shape != (n,) or compass.shape != (n,):
             raise ValueError(f"gps (N, 3), gps_valid (N,) and compass (N,) expected, N = {n}")
-        if not np.all(np.isfinite(gps[valid])):
+        # the agents updated: a slice when all are (views instead of gathered copies)
+        g = slice(None) if valid.all() else np.flatnonzero(valid)
+        if not np.isfinite(gps[g]).all():
             raise ValueError("valid GPS fixes must be finite")
-        self.gps_nis[:] = np.nan
-        self.compass_nis[:] = np.nan
-        self.gps_innovation[:] = np.nan
-        self.compass_innovation[:] = np.nan
-        g = np.flatnonzero(valid)
-        if g.size:
+        self.gps_nis.fill(np.nan)
+        self.compass_nis.fill(np.nan)
+        self.gps_innovation.fill(np.nan)
+        self.compass_innovation.fill(np.nan)
+        if n and (isinstance(g, slice) or g.size):
             x, P = self._x[g], self._P[g]
             pht = P[:, :, POS]  # P Hᵀ, H = [I3 0]
             S = pht[:, POS, :] + self._r_gps
@@ -935,21 +1000,28 @@ class SelfLocalization:
             SI = _scipy_inv(S) if self.unicycle else np.linalg.inv(S)
             K = pht @ SI
             y = gps[g] - x[:, POS]
-            self._set(g, x + _mv(K, y), _joseph(P, K, POS, self._r_gps))
+            self._set(g, x + _mv(K, y), self._joseph(P, K, POS, self._r_gps), own=True)
             self.gps_innovation[g] = y
             self.gps_nis[g] = ((y[:, None, :] @ SI)[:, 0, :] * y).sum(axis=1)  # (yᵀ S⁻¹) y
         if self.unicycle:
-            c = np.flatnonzero(np.isfinite(compass))
-            if c.size:
+            finite = np.isfinite(compass)
+            c = slice(None) if finite.all() else np.flatnonzero(finite)
+            if n and (isinstance(c, slice) or c.size):
                 x, P = self._x[c], self._P[c]
                 pht = P[:, :, ITHETA:ITHETA + 1]  # P Hᵀ, H = [0 0 0 1 (0 0)]
                 SI = 1.0 / (pht[:, ITHETA, :] + self._r_compass[0])  # (n, 1)
                 K = pht * SI[:, None, :]
                 y = _wrap(compass[c] - x[:, ITHETA])
                 x_new = x + K[:, :, 0] * y[:, None]
-                self._set(c, x_new, _joseph(P, K, slice(ITHETA, ITHETA + 1), self._r_compass))
+                self._set(c, x_new, self._joseph(P, K, slice(ITHETA, ITHETA + 1),
+                                                 self._r_compass), own=True)  # fmt: skip
                 self.compass_innovation[c] = y
                 self.compass_nis[c] = y * y * SI[:, 0]
+
+    def _joseph(self, P: np.ndarray, K: np.ndarray, cols: slice, R: np.ndarray) -> np.ndarray:
+        """:func:`_joseph` with the stacked identity of the block when every agent updates."""
+        eye = self._eye_stack if len(P) == self.n else None
+        return _joseph(P, K, cols, R, eye)
 
     # ------------------------------------------------------------------------- fusion
 
