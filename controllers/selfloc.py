@@ -191,20 +191,9 @@ def clipped_normal_moments(mu: np.ndarray, sigma: np.ndarray | float,
     else:
         m, s = mu[pos], sigma[pos]
         lo_p, hi_p = (np.broadcast_to(np.asarray(b, float), mu.shape)[pos] for b in (lo, hi))
-    # both tails at once: [a, b] = ([lo, hi] - m) / s, their Φ and φ
-    lohi = np.array([lo_p, hi_p], float)
-    ab = (lohi.reshape((2,) + (1,) * (m.ndim + 1 - lohi.ndim) + lohi.shape[1:]) - m) / s
-    pab = ndtr(ab)
-    fab = np.exp(-0.5 * ab * ab) / _SQRT_2PI
-    (a, b), (pa, pb), (fa, fb) = ab, pab, fab
-    inside = pb - pa
-    above = 1 - pb
-    df = fa - fb
-    mean = lo_p * pa + hi_p * above + m * inside + s * df
-    # E[(m + s z)^2 ; a < z < b] with ∫ z² φ = [Φ − z φ]
-    second = (lo_p * lo_p * pa + hi_p * hi_p * above + m * m * inside + 2 * m * s * df
-              + s * s * (inside + a * fa - b * fb))  # fmt: skip
-    var = np.maximum(second - mean * mean, 0.0)
+    lohi = np.array(np.broadcast_arrays(np.asarray(lo_p, float), np.asarray(hi_p, float)))
+    mean, var = _clipped_moments(m, s, lohi.reshape((2,) + (1,) * (m.ndim + 1 - lohi.ndim)
+                                                    + lohi.shape[1:]))  # fmt: skip
     if pos.all():
         return mean, var
     out_mean = np.clip(mu, lo, hi)
@@ -212,6 +201,25 @@ def clipped_normal_moments(mu: np.ndarray, sigma: np.ndarray | float,
     out_mean[pos] = mean
     out_var[pos] = var
     return out_mean, out_var
+
+
+def _clipped_moments(m: np.ndarray, s: np.ndarray, lohi: np.ndarray
+                     ) -> tuple[np.ndarray, np.ndarray]:  # fmt: skip
+    """:func:`clipped_normal_moments` where every s > 0, the bounds ``lohi = [lo, hi]``
+    stacked on a first axis (and broadcasting with m)."""
+    # both tails at once: [a, b] = ([lo, hi] - m) / s, their Φ and φ
+    ab = (lohi - m) / s
+    pab = ndtr(ab)
+    fab = np.exp(-0.5 * ab * ab) / _SQRT_2PI
+    (lo, hi), (a, b), (pa, pb), (fa, fb) = lohi, ab, pab, fab
+    inside = pb - pa
+    above = 1 - pb
+    df = fa - fb
+    mean = lo * pa + hi * above + m * inside + s * df
+    # E[(m + s z)^2 ; a < z < b] with ∫ z² φ = [Φ − z φ]
+    second = (lo * lo * pa + hi * hi * above + m * m * inside + 2 * m * s * df
+              + s * s * (inside + a * fa - b * fb))  # fmt: skip
+    return mean, np.maximum(second - mean * mean, 0.0)
 
 
 _GH_NODES, _GH_WEIGHTS = np.polynomial.hermite_e.hermegauss(7)
@@ -349,10 +357,11 @@ def _drag_fall(vz0: np.ndarray, k: np.ndarray | float, g: float, t: float
     v_t = np.sqrt(g / np.asarray(k, float))
     w = u0 / v_t
     tau = g * t / v_t
-    e = np.exp(-2.0 * tau)
+    m2tau = -2.0 * tau
+    e = np.exp(m2tau)
     one_minus_w = 1.0 - w
     u = v_t * (1.0 - 2.0 * one_minus_w * e / ((1.0 + w) + one_minus_w * e))
-    s = v_t * v_t / g * (tau + np.log1p(np.expm1(-2.0 * tau) * one_minus_w / 2.0))
+    s = v_t * v_t / g * (tau + np.log1p(np.expm1(m2tau) * one_minus_w / 2.0))
     return -u, -s
 
 
@@ -435,6 +444,8 @@ class SinkModel:
         #: the reference of the tests)
         self.closed_form = True
         self._inflation_s, self._brake_max = float(params.inflation_s), params.brake_max
+        self._v_open = params.v_open
+        self._v_min = params.brake_min_fraction * params.v_open
 
     @property
     def air_velocity(self) -> np.ndarray:
@@ -506,6 +517,8 @@ class SinkModel:
         brake = np.clip(brake, 0.0, brake_max)
         eps = 1e-9 * (1.0 + abs(self.t) + dt)
         known_at = p.deploy_time if p.deploy_time >= 0 else None  # s after the plant's start
+        if (before == PHASE_OPEN).all() and (after == PHASE_OPEN).all():
+            return self._predict_open(brake, dt, eps)
         age = self.age
         # the reported phase overrides the onboard clock
         age[before == PHASE_FREE_FALL] = np.nan
@@ -539,7 +552,7 @@ class SinkModel:
         self._shift = shift
         m = int(p.substeps)
         h = dt / m
-        v_t = np.maximum(p.v_open - lane_brake, p.brake_min_fraction * p.v_open)
+        v_t = np.maximum(self._v_open - lane_brake, self._v_min)
         braked = 2.0 * p.mass * p.g / (p.rho * v_t * v_t)
         base = np.where(np.isnan(age), -np.inf, age)  # -inf: closed for the whole step
         open_now2 = open_now[:, None].repeat(_N_LANES, axis=1)
@@ -583,6 +596,53 @@ class SinkModel:
         self.dz_dbrake = (z[:, BRAKED] - z[:, LATE]) / shift
         self.open_from = opens[:, LATE].copy()
         self.open_from_early = opens[:, EARLY].copy()
+        self.dz_early = z[:, EARLY].copy()
+        dz = z[:, LATE].copy()
+        var = (z[:, EARLY] - dz) ** 2 / 3.0
+        return dz, var
+
+    def _predict_open(self, brake: np.ndarray, dt: float, eps: float
+                      ) -> tuple[np.ndarray, np.ndarray]:  # fmt: skip
+        """:meth:`_predict` of a step in which every agent is open (phase 2) at both ends, the
+        common step: the same arithmetic, without the masks of the other phases (every lane
+        open all the step, in closed form unless it rises relative to the air)."""
+        p = self.params
+        inflation_s = self._inflation_s
+        age = self.age
+        unseen = np.isnan(age[:, LATE])
+        if unseen.any():
+            age[unseen] = inflation_s
+        age = np.maximum(np.where(np.isnan(age), inflation_s, age), inflation_s)
+        lane_brake = brake[:, None].repeat(_N_LANES, axis=1)
+        shift = np.where(brake + _BRAKE_STEP <= self._brake_max, _BRAKE_STEP, -_BRAKE_STEP)
+        lane_brake[:, BRAKED] += shift
+        # keep the BRAKED lane's memory consistent when the sign of its brake shift flips
+        flip = shift != self._shift
+        if flip.any():
+            self.vz[flip, BRAKED] = 2 * self.vz[flip, LATE] - self.vz[flip, BRAKED]
+        self._shift = shift
+        v_t = np.maximum(self._v_open - lane_brake, self._v_min)
+        braked = 2.0 * p.mass * p.g / (p.rho * v_t * v_t)
+        vz = self.vz
+        exact_lanes = (vz <= 0.0) & self.closed_form  # falling or at rest
+        if exact_lanes.all():
+            vz, z = _drag_fall(vz, p.rho * braked / (2.0 * p.mass), p.g, dt)
+        else:
+            vz = vz.copy()
+            z = np.zeros_like(vz)
+            if exact_lanes.any():
+                k = p.rho * braked[exact_lanes] / (2.0 * p.mass)
+                vz[exact_lanes], z[exact_lanes] = _drag_fall(vz[exact_lanes], k, p.g, dt)
+            rk4 = ~exact_lanes
+            vz[rk4], z[rk4] = self._rk4(age[rk4], braked[rk4], np.ones(rk4.sum(), bool),
+                                        vz[rk4], dt, eps)  # fmt: skip
+        age += dt
+        self.vz = vz
+        self.age = age
+        self.t += dt
+        self.dz_dbrake = (z[:, BRAKED] - z[:, LATE]) / shift
+        self.open_from = np.zeros(self.n)  # open from the start of the step
+        self.open_from_early = np.zeros(self.n)
         self.dz_early = z[:, EARLY].copy()
         dz = z[:, LATE].copy()
         var = (z[:, EARLY] - dz) ** 2 / 3.0
@@ -757,6 +817,10 @@ class SelfLocalization:
                                     cfg.noise_fraction * sink.brake_max])  # fmt: skip
         self._cmd_lo = np.array([0.0, -cfg.omega_max, 0.0])
         self._cmd_hi = np.array([cfg.v_max, cfg.omega_max, sink.brake_max])
+        # ... per agent (contiguous (N, 3) and (2, N, 3): no broadcasting in the hot path)
+        self._cmd_noisy = bool(np.all(self._cmd_sigma > 0))
+        self._cmd_sigma_n = np.tile(self._cmd_sigma, (n, 1))
+        self._cmd_lohi_n = np.stack([np.tile(self._cmd_lo, (n, 1)), np.tile(self._cmd_hi, (n, 1))])
         self._r_gps = cfg.gps_sigma_m**2 * np.eye(3)
         self._r_compass = np.array([[cfg.compass_sigma_rad**2]])
         nan = np.full(n, np.nan)
@@ -875,9 +939,15 @@ class SelfLocalization:
         # the mean and variance of the applied (noisy, saturated) commands: v, ω and the brake
         # at once for the unicycle, the brake for the linear kind
         if self.unicycle:
-            u_mean, u_var = clipped_normal_moments(u, self._cmd_sigma, self._cmd_lo,
-                                                   self._cmd_hi)  # fmt: skip
+            if self._cmd_noisy:
+                u_mean, u_var = _clipped_moments(u, self._cmd_sigma_n, self._cmd_lohi_n)
+            else:
+                u_mean, u_var = clipped_normal_moments(u, self._cmd_sigma, self._cmd_lo,
+                                                       self._cmd_hi)  # fmt: skip
             b_mean, b_var = u_mean[:, 2], u_var[:, 2]
+        elif self._cmd_noisy:
+            b_mean, b_var = _clipped_moments(u[:, 2], self._cmd_sigma_n[:, 2],
+                                             self._cmd_lohi_n[:, :, 2])  # fmt: skip
         else:
             b_mean, b_var = clipped_normal_moments(u[:, 2], self._cmd_sigma[2], 0.0,
                                                    self._cmd_hi[2])  # fmt: skip
