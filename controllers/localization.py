@@ -54,6 +54,10 @@ from .signals import Beliefs, LocalizationInputs
 
 __all__ = ["LocalizationConfig", "Localization", "LocalizationOutput"]
 
+#: the packed data agent i last received from j (Localization._shared[i, j, ...])
+_U, _HEADING, _VZ, _HEADING_VAR, _WIND = slice(0, 3), 3, 4, 5, slice(6, 8)
+_SHARED = 8
+
 
 @dataclass(frozen=True)
 class LocalizationConfig:
@@ -134,63 +138,88 @@ class Localization:
         idx = np.arange(n)
         self.mean[idx, idx] = self.filters.position
         self.cov[idx, idx] = self.filters.position_cov
-        # what agent i last received from j: input (3), heading, vertical rate (m/s)
-        self.shared_u = np.zeros((n, n, 3))
-        self.shared_heading = np.zeros((n, n))
-        self.shared_vz = np.zeros((n, n))
-        self.shared_wind = np.zeros((n, n, 2))  # j's wind estimate (m/s), 0 once j landed
-        self.heading_var = np.zeros((n, n))  # variance of the tracked heading of j, rad^2
+        # what agent i last received from j, packed [i, j, k] (one gather / scatter per step;
+        # the named views below): input (3), heading, vertical rate (m/s), the variance of
+        # the tracked heading of j (rad²), j's wind estimate (2, m/s; 0 once j landed)
+        self._shared = np.zeros((n, n, _SHARED))
         self._prev_self = self.filters.position.copy()
+        self._off_diagonal = ~np.eye(n, dtype=bool)
+        # the constants of the tracking's process model and of the relative measurements
+        cfg, maneuver = self.cfg.selfloc, self.cfg.track_maneuver
+        dt = cfg.dt
+        sigma_v = np.hypot(cfg.noise_fraction, maneuver) * cfg.v_max * dt
+        self._sigma_omega2 = (np.hypot(cfg.noise_fraction, maneuver) * cfg.omega_max * dt) ** 2
+        sigma_w = cfg.wind_sigma_mps * dt
+        self._q_xy0 = sigma_v**2 + sigma_w**2
+        sink = cfg.sink
+        v_open = np.sqrt(2 * sink.mass * sink.g / (sink.rho * sink.cd_open * sink.area_open))
+        sigma_brake = cfg.noise_fraction * v_open * (1 - sink.brake_min_fraction) * dt
+        self._q_z = sigma_w**2 + sigma_brake**2
+        self._rel_cov = self.cfg.rel_sigma_m**2 * np.eye(3)
+
+    # the packed shared data, by name (views; assigning writes into the pack)
+    shared_u = property(lambda self: self._shared[:, :, _U],
+                        lambda self, v: self._shared.__setitem__((Ellipsis, _U), v))
+    shared_heading = property(lambda self: self._shared[:, :, _HEADING],
+                              lambda self, v: self._shared.__setitem__((Ellipsis, _HEADING), v))
+    shared_vz = property(lambda self: self._shared[:, :, _VZ],
+                         lambda self, v: self._shared.__setitem__((Ellipsis, _VZ), v))
+    heading_var = property(lambda self: self._shared[:, :, _HEADING_VAR],
+                           lambda self, v: self._shared.__setitem__((Ellipsis, _HEADING_VAR), v))
+    shared_wind = property(lambda self: self._shared[:, :, _WIND],
+                           lambda self, v: self._shared.__setitem__((Ellipsis, _WIND), v))
 
     # ---------------------------------------------------------------- tracking
 
-    def _track(self, mask: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """Propagate the previous beliefs [i, j] where mask with j's shared data."""
+    def _track(self, mask: np.ndarray
+               ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray]:  # fmt: skip
+        """Propagate the previous beliefs [i, j] where mask with j's shared data: the new
+        means and covariances (N, N, ...), the tracked pairs (i, j) and their covariances."""
         cfg = self.cfg.selfloc
         dt = cfg.dt
         mean = self.mean.copy()
         cov = self.cov.copy()
-        if not mask.any():
-            return mean, cov
         i, j = np.nonzero(mask)
-        u = self.shared_u[i, j]
+        if not len(i):
+            return mean, cov, i, j, np.zeros((0, 3, 3))
+        shared = self._shared[i, j]  # (k, _SHARED)
+        u = shared[:, _U]
         # the inputs j applies may have changed since it shared them: their change is modelled
         # as noise of sigma track_maneuver times the input bounds, on top of the actuator noise
-        maneuver = self.cfg.track_maneuver
-        sigma_v = np.hypot(cfg.noise_fraction, maneuver) * cfg.v_max * dt
         if cfg.kind == "linear":
             v = u[:, :2]
             speed = np.linalg.norm(v, axis=1)
             v = v * np.minimum(1.0, cfg.v_max / np.maximum(speed, 1e-300))[:, None]
             dxy = v * dt
-            heading_var = np.zeros(len(i))
+            q_xy = self._q_xy0 + np.zeros(len(i))
         else:
             speed = np.clip(u[:, 0], 0.0, cfg.v_max)
             omega = np.clip(u[:, 1], -cfg.omega_max, cfg.omega_max)
-            theta = self.shared_heading[i, j]
+            theta = shared[:, _HEADING]
             small = np.abs(omega) < 1e-9
             w = np.where(small, 1.0, omega)
-            dx = np.where(small, speed * dt * np.cos(theta),
-                          speed / w * (np.sin(theta + w * dt) - np.sin(theta)))  # fmt: skip
-            dy = np.where(small, speed * dt * np.sin(theta),
-                          -speed / w * (np.cos(theta + w * dt) - np.cos(theta)))  # fmt: skip
-            dxy = np.stack([dx, dy], axis=1)
+            c0, s0 = np.cos(theta), np.sin(theta)
+            w_dt = theta + w * dt
+            s_dt = speed * dt
+            s_w = speed / w
+            dxy = np.empty((len(i), 2))
+            dxy[:, 0] = np.where(small, s_dt * c0, s_w * (np.sin(w_dt) - s0))
+            dxy[:, 1] = np.where(small, s_dt * s0, -s_w * (np.cos(w_dt) - c0))
             # j's heading moves on; its uncertainty grows with the turn-rate noise and change
-            self.shared_heading[i, j] = theta + omega * dt
-            sigma_omega = np.hypot(cfg.noise_fraction, maneuver) * cfg.omega_max * dt
-            self.heading_var[i, j] += sigma_omega**2
-            heading_var = (speed * dt) ** 2 * self.heading_var[i, j]
-        mean[i, j, :2] += dxy + self.shared_wind[i, j] * dt
-        mean[i, j, 2] = np.maximum(0.0, mean[i, j, 2] + self.shared_vz[i, j] * dt)
-        sigma_w = cfg.wind_sigma_mps * dt
-        q_xy = sigma_v**2 + sigma_w**2 + heading_var
-        cov[i, j, 0, 0] += q_xy
-        cov[i, j, 1, 1] += q_xy
-        sink = cfg.sink
-        v_open = np.sqrt(2 * sink.mass * sink.g / (sink.rho * sink.cd_open * sink.area_open))
-        sigma_brake = cfg.noise_fraction * v_open * (1 - sink.brake_min_fraction) * dt
-        cov[i, j, 2, 2] += sigma_w**2 + sigma_brake**2
-        return mean, cov
+            shared[:, _HEADING] = theta + omega * dt
+            shared[:, _HEADING_VAR] += self._sigma_omega2
+            self._shared[i, j] = shared
+            q_xy = self._q_xy0 + s_dt**2 * shared[:, _HEADING_VAR]
+        block_mean = mean[i, j]
+        block_cov = cov[i, j]
+        block_mean[:, :2] += dxy + shared[:, _WIND] * dt
+        block_mean[:, 2] = np.maximum(0.0, block_mean[:, 2] + shared[:, _VZ] * dt)
+        block_cov[:, 0, 0] += q_xy
+        block_cov[:, 1, 1] += q_xy
+        block_cov[:, 2, 2] += self._q_z
+        mean[i, j] = block_mean
+        cov[i, j] = block_cov
+        return mean, cov, i, j, block_cov
 
     # ---------------------------------------------------------------- one step
 
@@ -200,44 +229,43 @@ class Localization:
         commands, gps, compass = inputs.commands, inputs.gps, inputs.compass
         rel_pairs, rel_offset = inputs.rel_pairs, inputs.rel_offset
         n, cfg = self.n, self.cfg
-        idx = np.arange(n)
         f = self.filters
         f.predict(commands, inputs.phase_before, inputs.phase_after)
         f.update(gps, inputs.gps_valid, compass)
-        own = f.position.copy()
-        own_cov = f.position_cov.copy()
+        own = f.position
+        own_cov = f.position_cov
         vz_own = (own[:, 2] - self._prev_self[:, 2]) / cfg.selfloc.dt
         self._prev_self = own.copy()
+        heading = f.heading
 
         measured = np.zeros((n, n), bool)
         if len(rel_pairs):
             measured[rel_pairs[:, 0], rel_pairs[:, 1]] = True
         # 3. tracking of the known, unmeasured others (from the previous local belief)
-        track = self.known & ~measured
-        track[idx, idx] = False
-        mean, cov = self._track(track)
+        mean, cov, ti, tj, tracked_cov = self._track(self.known & ~measured & self._off_diagonal)
         # drop the tracks that became too uncertain relative to one's own uncertainty
         sigma_own = np.sqrt(np.max(np.diagonal(own_cov, axis1=1, axis2=2), axis=1))
-        ti, tj = np.nonzero(track)  # only the tracked pairs, not all N² blocks
-        sigma = np.sqrt(np.max(np.diagonal(cov[ti, tj], axis1=1, axis2=2), axis=1))
+        sigma = np.sqrt(np.max(np.diagonal(tracked_cov, axis1=1, axis2=2), axis=1))
         known = np.zeros((n, n), bool)
         known[ti, tj] = sigma <= cfg.drop_ratio * sigma_own[ti]
         # 2. relative measurements, projected into the world frame
         if len(rel_pairs):
             i, j = rel_pairs[:, 0], rel_pairs[:, 1]
             mean[i, j] = own[i] + rel_offset
-            cov[i, j] = own_cov[i] + cfg.rel_sigma_m**2 * np.eye(3)
+            cov[i, j] = own_cov[i] + self._rel_cov
             known[i, j] = True
             # what j shares with i when they are in contact
-            self.shared_u[i, j] = commands[j]
-            self.shared_heading[i, j] = f.heading[j]
-            self.shared_vz[i, j] = vz_own[j]
-            self.heading_var[i, j] = f.heading_var[j]
-            self.shared_wind[i, j] = np.where((inputs.phase_after[j] == 3)[:, None], 0.0,
-                                              f.wind[j])  # fmt: skip
-        mean[idx, idx] = own
-        cov[idx, idx] = own_cov
-        known[idx, idx] = True
+            shares = np.empty((n, _SHARED))
+            shares[:, _U] = commands
+            shares[:, _HEADING] = heading
+            shares[:, _VZ] = vz_own
+            shares[:, _HEADING_VAR] = f.heading_var
+            shares[:, _WIND] = np.where((inputs.phase_after == 3)[:, None], 0.0, f.wind)
+            self._shared[i, j] = shares[j]
+        # the diagonals (views of the flat arrays): one's own estimate
+        mean.reshape(n * n, 3)[:: n + 1] = own
+        cov.reshape(n * n, 3, 3)[:: n + 1] = own_cov
+        known.reshape(n * n)[:: n + 1] = True
         mean_pre, cov_pre, known_pre = mean, cov, known.copy()
 
         # 4. distributed WLS consensus in information form (only the known blocks are used)
@@ -249,6 +277,7 @@ class Localization:
         mean_post, cov_post, known_post = consensus.mean, consensus.cov, consensus.known
         # 5. fusion rule
         if cfg.fusion == "covariance-intersection":
+            idx = np.arange(n)
             f.fuse(mean_post[idx, idx], cov_post[idx, idx], np.ones(n, bool))
         # the local beliefs that the next step tracks are the pre-consensus ones: feeding the
         # consensus output back would make every agent of a component re-inject the same
@@ -258,7 +287,7 @@ class Localization:
         # convergence, where its agents hold the same beliefs)
         centroid, centroid_cov = consensus.centroid, consensus.centroid_cov
         return LocalizationOutput(
-            self_pre=own, self_pre_cov=own_cov, heading=f.heading.copy(), mean_pre=mean_pre,
+            self_pre=own, self_pre_cov=own_cov, heading=heading, mean_pre=mean_pre,
             cov_pre=cov_pre, known_pre=known_pre, mean=mean_post, cov=cov_post,
             known=known_post, centroid=centroid, centroid_cov=centroid_cov,
             gps_nis=f.gps_nis.copy(), compass_nis=f.compass_nis.copy(), wind=f.wind,
