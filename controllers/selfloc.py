@@ -810,6 +810,18 @@ class SelfLocalization:
         self.filters = [_AgentFilter(self, i) for i in range(n)]
         self._eye = np.eye(d)
         self._eye_stack = np.broadcast_to(self._eye, (n, d, d)).copy()  # copied, never written
+        # the step in which every agent is open all of it: dt_eff = dt, the constant parts of
+        # F (the wind's carry) and Q (the wind σ on x and y, the wind states' walk)
+        dt = cfg.dt
+        self._dt_n = np.full(n, dt * 1.0)
+        self._F_steady = self._eye_stack.copy()
+        q_steady = np.zeros((d, d))
+        q_steady[IX, IX] = q_steady[IY, IY] = (cfg.wind_sigma_mps * dt * 1.0) ** 2
+        self._q_z_wind = (cfg.wind_sigma_mps * dt) ** 2
+        if d > N_STATE:
+            self._F_steady[:, IX, IWX] = self._F_steady[:, IY, IWY] = dt * 1.0
+            q_steady[IWX, IWX] = q_steady[IWY, IWY] = cfg.wind_walk_mps**2 * dt
+        self._Q_steady = np.broadcast_to(q_steady, (n, d, d)).copy()
         # the commands' noise σ and bounds: (v, ω, brake) for the unicycle, the brake for both
         sink = cfg.sink
         self._cmd_sigma = np.array([cfg.noise_fraction * cfg.v_max,
@@ -957,35 +969,45 @@ class SelfLocalization:
 
         # the part [start, end] of the step (fractions) with the canopy open
         was_open = before == PHASE_OPEN
-        opened = ~was_open & (after == PHASE_OPEN)
-        if opened.any():
-            late, early = self.sink.open_from, self.sink.open_from_early
-            unknown = opened & (late > 1.0 + 1e-9)  # opened although the clock says not yet
-            start = np.where(was_open, 0.0, np.where(opened, np.minimum(late, 1.0), 1.0))
-            start_early = np.where(opened, np.minimum(early, 1.0), start)
-            start_early = np.where(unknown, 0.0, start_early)
-        else:
-            start = np.where(was_open, 0.0, 1.0)
-            start_early = start
+        # the common step: every agent open all of it (start 0, end 1, no duration variance),
+        # whose constant parts of F and Q are built once
+        steady = not any_landing and was_open.all()
         x = self._x
         P = self._P
-        end = np.ones(n)
-        # variance of the duration (fraction²): the deployment hypotheses and the touchdown
-        duration_var = (start_early - start) ** 2 / 3.0
-        if any_landing:  # the fall stopped at the ground: the fraction z_prior / |Δz|
-            end_var = np.zeros(n)
-            fall = np.maximum(-dz[landing], 1e-9)
-            end[landing] = np.clip(x[landing, IZ] / fall, 0.0, 1.0)
-            end_var[landing] = P[landing, IZ, IZ] / fall**2
-            duration = np.maximum(end - start, 0.0)
-            duration_var = duration_var + np.where((duration > 0) | landing, end_var, 0.0)
+        if steady:
+            end = duration_var = None
+            dt_eff = self._dt_n
         else:
-            duration = np.maximum(end - start, 0.0)
-        dt_eff = dt * duration
+            opened = ~was_open & (after == PHASE_OPEN)
+            if opened.any():
+                late, early = self.sink.open_from, self.sink.open_from_early
+                unknown = opened & (late > 1.0 + 1e-9)  # opened although the clock says not yet
+                start = np.where(was_open, 0.0, np.where(opened, np.minimum(late, 1.0), 1.0))
+                start_early = np.where(opened, np.minimum(early, 1.0), start)
+                start_early = np.where(unknown, 0.0, start_early)
+            else:
+                start = np.where(was_open, 0.0, 1.0)
+                start_early = start
+            end = np.ones(n)
+            # variance of the duration (fraction²): the deployment hypotheses and the touchdown
+            duration_var = (start_early - start) ** 2 / 3.0
+            if any_landing:  # the fall stopped at the ground: the fraction z_prior / |Δz|
+                end_var = np.zeros(n)
+                fall = np.maximum(-dz[landing], 1e-9)
+                end[landing] = np.clip(x[landing, IZ] / fall, 0.0, 1.0)
+                end_var[landing] = P[landing, IZ, IZ] / fall**2
+                duration = np.maximum(end - start, 0.0)
+                duration_var = duration_var + np.where((duration > 0) | landing, end_var, 0.0)
+            else:
+                duration = np.maximum(end - start, 0.0)
+            dt_eff = dt * duration
 
         d = self.dim
         delta = np.zeros((n, d))
-        F = self._eye_stack.copy()
+        if steady and not self.unicycle:
+            F = self._F_steady  # not written
+        else:
+            F = (self._F_steady if steady else self._eye_stack).copy()
         if self.unicycle:
             v_mean, w_mean = u_mean[:, 0], u_mean[:, 1]
             arc = _arc(x[:, ITHETA], v_mean, w_mean, dt_eff)
@@ -999,7 +1021,8 @@ class SelfLocalization:
             G[:, ITHETA, 1] = dt_eff
             Q = np.einsum("nik,nk,njk->nij", G, np.ascontiguousarray(u_var[:, :2]), G)
             speed = v_mean
-            Q[:, ITHETA, ITHETA] += (w_mean * dt) ** 2 * duration_var
+            if not steady:
+                Q[:, ITHETA, ITHETA] += (w_mean * dt) ** 2 * duration_var
         else:
             Q = np.zeros((n, d, d))
             sv = cfg.noise_fraction * cfg.v_max
@@ -1007,20 +1030,27 @@ class SelfLocalization:
             delta[:, :2] = u_mean * dt_eff[:, None]
             Q[:, :2, :2] += u_cov * (dt_eff**2)[:, None, None]
             speed = np.linalg.norm(u_mean, axis=1)
-        q_xy = (cfg.wind_sigma_mps * dt * end) ** 2 + (speed * dt) ** 2 * duration_var
-        Q[:, IX, IX] += q_xy
-        Q[:, IY, IY] += q_xy
         delta[:, IZ] = dz
-        Q[:, IZ, IZ] += (cfg.wind_sigma_mps * dt) ** 2 + var_z
-        if d > N_STATE:  # the mean wind carries the agent over the airborne part of the step
-            F[:, IX, IWX] = F[:, IY, IWY] = dt * end
-            if self.unicycle:  # the EKF applies the increment (the KF applies F to x)
-                delta[:, IX:IY + 1] += (dt * end)[:, None] * x[:, WIND]
-            Q[:, IWX, IWX] = Q[:, IWY, IWY] = cfg.wind_walk_mps**2 * dt
-        if any_landed:
-            delta[landed] = 0.0
-            Q[landed] = 0.0
-            F[landed] = self._eye
+        if steady:
+            # the wind and walk terms (q_xy = (σ_w dt)², the duration variance being 0)
+            Q += self._Q_steady
+            Q[:, IZ, IZ] += self._q_z_wind + var_z
+            if d > N_STATE and self.unicycle:
+                delta[:, IX:IY + 1] += dt * x[:, WIND]
+        else:
+            q_xy = (cfg.wind_sigma_mps * dt * end) ** 2 + (speed * dt) ** 2 * duration_var
+            Q[:, IX, IX] += q_xy
+            Q[:, IY, IY] += q_xy
+            Q[:, IZ, IZ] += self._q_z_wind + var_z
+            if d > N_STATE:  # the mean wind carries the agent over the airborne part of the step
+                F[:, IX, IWX] = F[:, IY, IWY] = dt * end
+                if self.unicycle:  # the EKF applies the increment (the KF applies F to x)
+                    delta[:, IX:IY + 1] += (dt * end)[:, None] * x[:, WIND]
+                Q[:, IWX, IWX] = Q[:, IWY, IWY] = cfg.wind_walk_mps**2 * dt
+            if any_landed:
+                delta[landed] = 0.0
+                Q[landed] = 0.0
+                F[landed] = self._eye
 
         # filterpy's predict for every agent at once: x = F x + B u (KF, B = I) or x + u (the
         # EKF's exact increment), P = F P Fᵀ + Q
