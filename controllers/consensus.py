@@ -239,7 +239,7 @@ def consensus_matrix(n: int, links: np.ndarray, iterations: int) -> np.ndarray:
 
 
 def _symmetric(p: np.ndarray) -> np.ndarray:
-    return 0.5 * (p + np.swapaxes(p, -1, -2))
+    return 0.5 * (p + p.swapaxes(-1, -2))
 
 
 def wls_consensus(
@@ -428,7 +428,7 @@ def wls_consensus_centroid(
     same beliefs, so the centroid is computed once per component (the same arithmetic)."""
     known = np.asarray(known, dtype=bool)
     n = known.shape[0]
-    if not np.all(np.diag(known)):
+    if not known.diagonal().all():
         raise ValueError(f"every agent must know itself; agents {np.flatnonzero(~np.diag(known))}")
     if _iterations(iterations) > 0 or n == 0:
         mean, cov, known_after, n_hat = wls_consensus(info, info_vec, known, links, iterations)
@@ -451,7 +451,7 @@ def wls_consensus_centroid_blocks(info: np.ndarray, info_vec: np.ndarray, known:
     arrays; the result is the same, to the bit."""
     known = np.asarray(known, dtype=bool)
     n = known.shape[0]
-    if not np.all(np.diag(known)):
+    if not known.diagonal().all():
         raise ValueError(f"every agent must know itself; agents {np.flatnonzero(~np.diag(known))}")
     m, j = np.nonzero(known)
     assert info.shape == (len(m), 3, 3) and info_vec.shape == (len(m), 3), (info.shape, len(m))
@@ -471,9 +471,9 @@ def _limit_centroid(info: np.ndarray, info_vec: np.ndarray, m: np.ndarray, j: np
     limit = _limit_blocks(info, info_vec, m, j, labels, n_comp)
     mean, cov, comp_known = limit.dense(n_comp, n)
     centroid, centroid_cov = _centroid_rows(limit.comp, limit.mean, limit.cov, n_comp)
+    if n_comp == n:  # no links: the component rows are the agents' rows, each of one agent
+        return ConsensusResult(mean, cov, comp_known, np.ones(n), centroid, centroid_cov)
     n_hat = limit.n_hat(labels, n_comp)
-    if n_comp == n:  # no links: the component rows are the agents' rows
-        return ConsensusResult(mean, cov, comp_known, n_hat, centroid, centroid_cov)
     return ConsensusResult(mean[labels], cov[labels], comp_known[labels], n_hat,
                            centroid[labels], centroid_cov[labels])  # fmt: skip
 
@@ -533,7 +533,7 @@ def centroid_estimate(
     assert known.shape == (n, n), known.shape
     assert mean.shape == (n, n, 3), mean.shape
     assert cov.shape == (n, n, 3, 3), cov.shape
-    if not np.all(np.diag(known)):
+    if not known.diagonal().all():
         raise ValueError(f"every agent must know itself; agents {np.flatnonzero(~np.diag(known))}")
     if n == 0:
         return np.zeros((0, 3)), np.zeros((0, 3, 3))

@@ -244,8 +244,8 @@ class Localization:
         # 3. tracking of the known, unmeasured others (from the previous local belief)
         mean, cov, ti, tj, tracked_cov = self._track(self.known & ~measured & self._off_diagonal)
         # drop the tracks that became too uncertain relative to one's own uncertainty
-        sigma_own = np.sqrt(np.max(np.diagonal(own_cov, axis1=1, axis2=2), axis=1))
-        sigma = np.sqrt(np.max(np.diagonal(tracked_cov, axis1=1, axis2=2), axis=1))
+        sigma_own = np.sqrt(own_cov.diagonal(axis1=1, axis2=2).max(axis=1))
+        sigma = np.sqrt(tracked_cov.diagonal(axis1=1, axis2=2).max(axis=1))
         known = np.zeros((n, n), bool)
         known[ti, tj] = sigma <= cfg.drop_ratio * sigma_own[ti]
         # 2. relative measurements, projected into the world frame

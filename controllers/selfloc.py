@@ -727,7 +727,7 @@ def _scipy_inv(a: np.ndarray) -> np.ndarray:
 
 
 def _symmetrize(P: np.ndarray) -> np.ndarray:
-    return 0.5 * (P + np.swapaxes(P, -1, -2))
+    return 0.5 * (P + P.swapaxes(-1, -2))
 
 
 def _mv(A: np.ndarray, v: np.ndarray) -> np.ndarray:
@@ -744,7 +744,7 @@ def _joseph(P: np.ndarray, K: np.ndarray, cols: slice, R: np.ndarray,
     d = P.shape[-1]
     i_kh = (np.broadcast_to(np.eye(d), P.shape) if eye is None else eye).copy()
     i_kh[:, :, cols] -= K  # I − K H, with K H = K in the selected columns, 0 elsewhere
-    return i_kh @ P @ np.swapaxes(i_kh, 1, 2) + (K @ R) @ np.swapaxes(K, 1, 2)
+    return i_kh @ P @ i_kh.swapaxes(1, 2) + (K @ R) @ K.swapaxes(1, 2)
 
 
 class _AgentFilter:
@@ -1055,7 +1055,7 @@ class SelfLocalization:
         # filterpy's predict for every agent at once: x = F x + B u (KF, B = I) or x + u (the
         # EKF's exact increment), P = F P Fᵀ + Q
         x_new = x + delta if self.unicycle else _mv(F, x) + delta
-        P_new = F @ P @ np.swapaxes(F, 1, 2) + Q
+        P_new = F @ P @ F.swapaxes(1, 2) + Q
         if any_landing:  # on the ground: z = 0, known
             x_new[landing, IZ] = 0.0
             P_new[landing, IZ, :] = 0.0
@@ -1088,10 +1088,9 @@ class SelfLocalization:
         g = slice(None) if valid.all() else np.flatnonzero(valid)
         if not np.isfinite(gps[g]).all():
             raise ValueError("valid GPS fixes must be finite")
-        self.gps_nis.fill(np.nan)
-        self.compass_nis.fill(np.nan)
-        self.gps_innovation.fill(np.nan)
-        self.compass_innovation.fill(np.nan)
+        if not isinstance(g, slice):  # (else all overwritten below)
+            self.gps_nis.fill(np.nan)
+            self.gps_innovation.fill(np.nan)
         if n and (isinstance(g, slice) or g.size):
             x, P = self._x[g], self._P[g]
             pht = P[:, :, POS]  # P Hᵀ, H = [I3 0]
@@ -1106,6 +1105,9 @@ class SelfLocalization:
         if self.unicycle:
             finite = np.isfinite(compass)
             c = slice(None) if finite.all() else np.flatnonzero(finite)
+            if not isinstance(c, slice):
+                self.compass_nis.fill(np.nan)
+                self.compass_innovation.fill(np.nan)
             if n and (isinstance(c, slice) or c.size):
                 x, P = self._x[c], self._P[c]
                 pht = P[:, :, ITHETA:ITHETA + 1]  # P Hᵀ, H = [0 0 0 1 (0 0)]
@@ -1117,6 +1119,9 @@ class SelfLocalization:
                                                  self._r_compass), own=True)  # fmt: skip
                 self.compass_innovation[c] = y
                 self.compass_nis[c] = y * y * SI[:, 0]
+        else:
+            self.compass_nis.fill(np.nan)
+            self.compass_innovation.fill(np.nan)
 
     def _joseph(self, P: np.ndarray, K: np.ndarray, cols: slice, R: np.ndarray) -> np.ndarray:
         """:func:`_joseph` with the stacked identity of the block when every agent updates."""
