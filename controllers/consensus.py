@@ -360,12 +360,23 @@ def _limit_blocks(info: np.ndarray, info_vec: np.ndarray, m: np.ndarray, j: np.n
 
 
 def _segment_sums(values: np.ndarray, starts: np.ndarray, counts: np.ndarray) -> np.ndarray:
-    """(G, ...) the sums of the G segments ``values[starts[g] : starts[g] + counts[g]]``, each
-    added in order (the rounding of a sum over the agents one after the other); one pass per
-    rank within the segments (at most the number of agents that know one agent), not per
-    segment."""
+    """(G, ...) the sums of the G segments ``values[starts[g] : starts[g] + counts[g]]``
+    (contiguous, in order, covering values), each added in order (the rounding of a sum over
+    the agents one after the other). The segments are padded with -0.0 (x + (-0.0) = x for
+    every x, signed zeros included) to the longest and summed by one sequential
+    ``np.add.accumulate``, where the pad stays small (at most 4 times the values); otherwise
+    one pass per rank within the segments (at most the number of agents that know one agent),
+    not per segment."""
+    longest = int(counts.max(initial=1))
+    if longest == 1:
+        return values[starts].copy()
+    if len(starts) * longest <= 4 * len(values) + 4096:
+        seg = np.repeat(np.arange(len(starts)), counts)
+        pad = np.full((len(starts), longest) + values.shape[1:], -0.0)
+        pad[seg, np.arange(len(values)) - starts[seg]] = values
+        return np.add.accumulate(pad, axis=1)[:, -1]
     out = values[starts].copy()
-    for rank in range(1, int(counts.max(initial=1))):
+    for rank in range(1, longest):
         longer = np.flatnonzero(counts > rank)
         out[longer] += values[starts[longer] + rank]
     return out

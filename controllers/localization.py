@@ -287,7 +287,7 @@ class Localization:
         # convergence, where its agents hold the same beliefs)
         centroid, centroid_cov = consensus.centroid, consensus.centroid_cov
         return LocalizationOutput(
-            self_pre=own, self_pre_cov=own_cov, heading=heading, mean_pre=mean_pre,
+            self_pre=own, self_pre_cov=own_cov, heading=f.heading, mean_pre=mean_pre,
             cov_pre=cov_pre, known_pre=known_pre, mean=mean_post, cov=cov_post,
             known=known_post, centroid=centroid, centroid_cov=centroid_cov,
             gps_nis=f.gps_nis.copy(), compass_nis=f.compass_nis.copy(), wind=f.wind,
