@@ -306,16 +306,24 @@ def _arc(theta: np.ndarray, v: np.ndarray, omega: np.ndarray, dt: np.ndarray) ->
     y = np.where(y, y, _EPS)
     k = np.sin(y) / y  # sin(half)/half
     small = np.abs(half) < 1e-4
-    safe = np.where(small, 1.0, half)
     # dk/dhalf = (half cos half − sin half) / half², series −half/3 + half³/30 near 0
-    dk = np.where(small, -half / 3 + half**3 / 30, (safe * np.cos(safe) - np.sin(safe)) / safe**2)
-    c, s = np.cos(theta + half), np.sin(theta + half)
-    dx = v * dt * k * c
-    dy = v * dt * k * s
+    if small.any():
+        safe = np.where(small, 1.0, half)
+        dk = np.where(small, -half / 3 + half**3 / 30,
+                      (safe * np.cos(safe) - np.sin(safe)) / safe**2)  # fmt: skip
+    else:
+        dk = (half * np.cos(half) - np.sin(half)) / half**2
+    mid = theta + half
+    c, s = np.cos(mid), np.sin(mid)
+    vdk = v * dt * k
+    dx = vdk * c
+    dy = vdk * s
+    dtk = dt * k
     w = 0.5 * v * dt * dt
+    kc, ks = k * c, k * s
     return Arc(
-        dx=dx, dy=dy, dx_dtheta=-dy, dy_dtheta=dx, dx_dv=dt * k * c, dy_dv=dt * k * s,
-        dx_domega=w * (dk * c - k * s), dy_domega=w * (dk * s + k * c),
+        dx=dx, dy=dy, dx_dtheta=-dy, dy_dtheta=dx, dx_dv=dtk * c, dy_dv=dtk * s,
+        dx_domega=w * (dk * c - ks), dy_domega=w * (dk * s + kc),
     )  # fmt: skip
 
 
@@ -509,15 +517,18 @@ class SinkModel:
             raise ValueError(f"dt must be > 0, not {dt!r}")
         return self._predict(before, after, brake, dt)
 
-    def _predict(self, before: np.ndarray, after: np.ndarray, brake: np.ndarray, dt: float
-                 ) -> tuple[np.ndarray, np.ndarray]:  # fmt: skip
-        """:meth:`predict` on validated arguments (int phases (N,), brake (N,), dt > 0)."""
+    def _predict(self, before: np.ndarray, after: np.ndarray, brake: np.ndarray, dt: float,
+                 all_open: bool | None = None) -> tuple[np.ndarray, np.ndarray]:  # fmt: skip
+        """:meth:`predict` on validated arguments (int phases (N,), brake (N,), dt > 0;
+        ``all_open``: whether every agent is open at both ends, if the caller knows)."""
         p = self.params
         inflation_s, brake_max = self._inflation_s, self._brake_max
         brake = np.clip(brake, 0.0, brake_max)
         eps = 1e-9 * (1.0 + abs(self.t) + dt)
         known_at = p.deploy_time if p.deploy_time >= 0 else None  # s after the plant's start
-        if (before == PHASE_OPEN).all() and (after == PHASE_OPEN).all():
+        if all_open is None:
+            all_open = (before == PHASE_OPEN).all() and (after == PHASE_OPEN).all()
+        if all_open:
             return self._predict_open(brake, dt, eps)
         age = self.age
         # the reported phase overrides the onboard clock
@@ -609,10 +620,11 @@ class SinkModel:
         p = self.params
         inflation_s = self._inflation_s
         age = self.age
-        unseen = np.isnan(age[:, LATE])
-        if unseen.any():
-            age[unseen] = inflation_s
-        age = np.maximum(np.where(np.isnan(age), inflation_s, age), inflation_s)
+        nan = np.isnan(age)
+        if nan.any():  # (an open agent's clock is known after its first open step)
+            age[nan[:, LATE]] = inflation_s
+            age = np.where(np.isnan(age), inflation_s, age)
+        age = np.maximum(age, inflation_s)
         lane_brake = brake[:, None].repeat(_N_LANES, axis=1)
         shift = np.where(brake + _BRAKE_STEP <= self._brake_max, _BRAKE_STEP, -_BRAKE_STEP)
         lane_brake[:, BRAKED] += shift
@@ -917,7 +929,7 @@ class SelfLocalization:
         if phase.shape != (self.n,):
             raise ValueError(f"{name} of shape {phase.shape}, expected ({self.n},)")
         phase = phase.astype(int)
-        if ((phase < 0) | (phase > 3)).any():
+        if (phase & -4).any():  # some bit other than the two of 0..3: outside 0..3
             raise ValueError(f"{name} must hold phases 0..3")
         return phase
 
@@ -944,9 +956,15 @@ class SelfLocalization:
             raise ValueError("commands must be finite")
         before = self._check_phases(phase_before, "phase_before")
         after = self._check_phases(phase_after, "phase_after")
-        landed = before == PHASE_LANDED
-        landing = ~landed & (after == PHASE_LANDED)
-        any_landed, any_landing = landed.any(), landing.any()
+        # the common step: every agent open at both ends (no masks of the other phases)
+        all_open = bool((before == PHASE_OPEN).all() and (after == PHASE_OPEN).all())
+        if all_open:
+            landed = landing = None
+            any_landed = any_landing = False
+        else:
+            landed = before == PHASE_LANDED
+            landing = ~landed & (after == PHASE_LANDED)
+            any_landed, any_landing = landed.any(), landing.any()
 
         # the mean and variance of the applied (noisy, saturated) commands: v, ω and the brake
         # at once for the unicycle, the brake for the linear kind
@@ -964,14 +982,14 @@ class SelfLocalization:
             b_mean, b_var = clipped_normal_moments(u[:, 2], self._cmd_sigma[2], 0.0,
                                                    self._cmd_hi[2])  # fmt: skip
         # vertical: the onboard drag model with the mean applied brake
-        dz, var_phase = self.sink._predict(before, after, b_mean, dt)
+        dz, var_phase = self.sink._predict(before, after, b_mean, dt, all_open)
         var_z = var_phase + self.sink.dz_dbrake**2 * b_var
 
         # the part [start, end] of the step (fractions) with the canopy open
-        was_open = before == PHASE_OPEN
+        was_open = None if all_open else before == PHASE_OPEN
         # the common step: every agent open all of it (start 0, end 1, no duration variance),
         # whose constant parts of F and Q are built once
-        steady = not any_landing and was_open.all()
+        steady = all_open or (not any_landing and was_open.all())
         x = self._x
         P = self._P
         if steady:
