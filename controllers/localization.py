@@ -197,14 +197,18 @@ class Localization:
             omega = np.clip(u[:, 1], -cfg.omega_max, cfg.omega_max)
             theta = shared[:, _HEADING]
             small = np.abs(omega) < 1e-9
-            w = np.where(small, 1.0, omega)
+            any_small = small.any()
+            w = np.where(small, 1.0, omega) if any_small else omega
             c0, s0 = np.cos(theta), np.sin(theta)
             w_dt = theta + w * dt
             s_dt = speed * dt
             s_w = speed / w
             dxy = np.empty((len(i), 2))
-            dxy[:, 0] = np.where(small, s_dt * c0, s_w * (np.sin(w_dt) - s0))
-            dxy[:, 1] = np.where(small, s_dt * s0, -s_w * (np.cos(w_dt) - c0))
+            dxy[:, 0] = s_w * (np.sin(w_dt) - s0)
+            dxy[:, 1] = -s_w * (np.cos(w_dt) - c0)
+            if any_small:  # a straight line
+                dxy[small, 0] = (s_dt * c0)[small]
+                dxy[small, 1] = (s_dt * s0)[small]
             # j's heading moves on; its uncertainty grows with the turn-rate noise and change
             shared[:, _HEADING] = theta + omega * dt
             shared[:, _HEADING_VAR] += self._sigma_omega2
