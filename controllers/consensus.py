@@ -32,11 +32,15 @@ of its component, P_Cj = (sum_{m in C} F_0[m, j])^-1 and x_Cj = P_Cj sum_{m in C
 
 Vectorized over agents and components (issue 16): the components come from a minimum-label
 propagation over the edge arrays; the limit is computed once per (component, known agent) from
-the known blocks only (sorted by component, agent and holder, summed in the holders' order) and
-gathered back to the agents' rows, and so is the centroid (:func:`wls_consensus_centroid`); K
-rounds stack the components of the same size, so that one ``matrix_power`` of a (g, s, s) stack
-serves g components. No loop over the agents or the components; the per-component loop it
-replaced is kept as the reference of the tests (``tests/controllers/oracle_consensus.py``).
+the known blocks only (sorted by component, agent and holder, summed in the holders' order by
+one sequential accumulate over the segments, padded with -0.0; without links, where every agent
+is its own component, already in that order and one block each) and gathered back to the
+agents' rows, and so is the centroid (:func:`wls_consensus_centroid`;
+:func:`wls_consensus_centroid_blocks` takes the known blocks themselves, which spares the caller
+the dense (N, N, 3, 3) information arrays); K rounds stack the components of the same size, so
+that one ``matrix_power`` of a (g, s, s) stack serves g components. No loop over the agents or
+the components; the per-component loop it replaced is kept as the reference of the tests
+(``tests/controllers/oracle_consensus.py``).
 
 Differences from the original code
 ----------------------------------

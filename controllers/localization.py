@@ -28,9 +28,15 @@ believes about agent j):
 
 No step loops over the agents or the components (issue 16): the filters are stacked, the
 tracking, the drop test and the information blocks work on the index arrays of the tracked /
-known pairs, and the consensus and the centroid are computed per component
-(:func:`controllers.consensus.wls_consensus_centroid`). The per-agent code this replaced is the
-reference of the equivalence tests (``tests/controllers/oracle_localization.py``).
+known pairs (what j shared with i is packed in one (N, N, 8) array: one gather and one scatter a
+step), and the consensus and the centroid are computed per component from the known
+information blocks only (:func:`controllers.consensus.wls_consensus_centroid_blocks`, no dense
+N × N × 3 × 3 information arrays). The fixed cost of a step (numpy calls on small arrays, which
+dominates up to a few tens of agents) is kept down by building the constants once (identities,
+process-noise terms, index masks) and by paths for the common step (every agent open, every
+agent updated, no links) with the same arithmetic: the results are those of the general code to
+the bit. The per-agent code this replaced is the reference of the equivalence tests
+(``tests/controllers/oracle_localization.py``).
 
 Differences from the original code: tracking uses j's shared heading and sink rate (the original
 used the agent's own index as j's heading and i's own fall speed), the covariance grows by the

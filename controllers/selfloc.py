@@ -2,7 +2,11 @@
 agent, driven by the agent's own commands, its phase, GPS fixes and a compass
 (report §III-A, §IV-B; models §II-A, §II-B; code notes §2.2, §2.3). The filters of all agents
 are batched (stacked arrays, no loop over the agents) with filterpy's equations; one filterpy
-filter per agent (``tests/controllers/oracle_selfloc.py``) is the reference of the tests.
+filter per agent (``tests/controllers/oracle_selfloc.py``) is the reference of the tests. The
+step in which every agent is open at both ends (the common one) skips the masks of the other
+phases and the duration terms, which are then exactly zero (F's wind carry and Q's constant
+part are built once), and the three commands' clipped-normal moments are one pass: the same
+arithmetic, to the bit.
 
 State and shapes
 ----------------
@@ -417,7 +421,8 @@ class SinkModel:
     Lanes with a constant drag area over the step (closed all of it, open from its start, or
     landed) and a falling or resting air velocity use the exact :func:`constant_drag_fall`;
     the others (inflating, a deployment at a known instant inside the step, an upward air
-    velocity) the RK4 substeps.
+    velocity) the RK4 substeps. A step in which every agent is open at both ends (the common
+    one) skips the masks of the other phases (the same arithmetic).
 
     Parameters
     ----------
