@@ -161,6 +161,25 @@ def _labels(n: int, edges: np.ndarray) -> tuple[np.ndarray, int]:
     return labels.astype(np.intp), len(roots)
 
 
+#: the last graph's components: (n, shape, dtype, bytes of the links) -> (labels, n_comp); the
+#: graph of a swarm changes only now and then, so that most steps find it here
+_LAST_COMPONENTS: dict[tuple, tuple[np.ndarray, int]] = {}
+
+
+def _components(n: int, links: np.ndarray) -> tuple[np.ndarray, int]:
+    """:func:`_labels` of the validated links, the last graph's remembered (labels read-only)."""
+    arr = np.asarray(links)
+    key = (n, arr.shape, arr.dtype.str, arr.tobytes())
+    hit = _LAST_COMPONENTS.get(key)
+    if hit is not None:
+        return hit
+    labels, n_comp = _labels(n, _edges(n, arr))
+    labels.setflags(write=False)
+    _LAST_COMPONENTS.clear()
+    _LAST_COMPONENTS[key] = labels, n_comp
+    return labels, n_comp
+
+
 def _size_groups(labels: np.ndarray, n_comp: int) -> list[np.ndarray]:
     """The components grouped by size: per distinct size s, the (g, s) array of the agents
     (ascending) of its g components, so that a stack of (s, s) blocks serves all g at once."""
@@ -482,7 +501,7 @@ def wls_consensus_centroid_blocks(info: np.ndarray, info_vec: np.ndarray, known:
 def _limit_centroid(info: np.ndarray, info_vec: np.ndarray, m: np.ndarray, j: np.ndarray,
                     links: np.ndarray, n: int) -> ConsensusResult:  # fmt: skip
     """The consensus limit and its centroids from the known blocks (at (m, j), row-major)."""
-    labels, n_comp = _labels(n, _edges(n, links))
+    labels, n_comp = _components(n, links)
     limit = _limit_blocks(info, info_vec, m, j, labels, n_comp)
     mean, cov, comp_known = limit.dense(n_comp, n)
     centroid, centroid_cov = _centroid_rows(limit.comp, limit.mean, limit.cov, n_comp)
