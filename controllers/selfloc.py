@@ -3,10 +3,10 @@ agent, driven by the agent's own commands, its phase, GPS fixes and a compass
 (report §III-A, §IV-B; models §II-A, §II-B; code notes §2.2, §2.3). The filters of all agents
 are batched (stacked arrays, no loop over the agents) with filterpy's equations; one filterpy
 filter per agent (``tests/controllers/oracle_selfloc.py``) is the reference of the tests. The
-step in which every agent is open at both ends (the common one) skips the masks of the other
-phases and the duration terms, which are then exactly zero (F's wind carry and Q's constant
-part are built once), and the three commands' clipped-normal moments are one pass: the same
-arithmetic, to the bit.
+step in which every agent is open at both ends or landed before it (the common one) skips the
+masks of the other phases and the duration terms, which are then exactly zero (F's wind carry
+and Q's constant part are built once), and the three commands' clipped-normal moments are one
+pass: the same arithmetic, to the bit.
 
 State and shapes
 ----------------
@@ -421,8 +421,8 @@ class SinkModel:
     Lanes with a constant drag area over the step (closed all of it, open from its start, or
     landed) and a falling or resting air velocity use the exact :func:`constant_drag_fall`;
     the others (inflating, a deployment at a known instant inside the step, an upward air
-    velocity) the RK4 substeps. A step in which every agent is open at both ends (the common
-    one) skips the masks of the other phases (the same arithmetic).
+    velocity) the RK4 substeps. A step in which every agent is open or landed at both ends (the
+    common one) skips the masks of the other phases (the same arithmetic).
 
     Parameters
     ----------
@@ -535,6 +535,9 @@ class SinkModel:
             all_open = (before == PHASE_OPEN).all() and (after == PHASE_OPEN).all()
         if all_open:
             return self._predict_open(brake, dt, eps)
+        landed = before == PHASE_LANDED
+        if ((before == after) & (landed | (before == PHASE_OPEN))).all():  # open or landed
+            return self._predict_open(brake, dt, eps, landed)
         age = self.age
         # the reported phase overrides the onboard clock
         age[before == PHASE_FREE_FALL] = np.nan
@@ -617,19 +620,30 @@ class SinkModel:
         var = (z[:, EARLY] - dz) ** 2 / 3.0
         return dz, var
 
-    def _predict_open(self, brake: np.ndarray, dt: float, eps: float
+    def _predict_open(self, brake: np.ndarray, dt: float, eps: float,
+                      landed: np.ndarray | None = None
                       ) -> tuple[np.ndarray, np.ndarray]:  # fmt: skip
-        """:meth:`_predict` of a step in which every agent is open (phase 2) at both ends, the
-        common step: the same arithmetic, without the masks of the other phases (every lane
-        open all the step, in closed form unless it rises relative to the air)."""
+        """:meth:`_predict` of a step in which every agent is open (phase 2) at both ends, or
+        landed at both ends (``landed``, None: none), the common steps: the same arithmetic,
+        without the masks of the other phases (every open lane open all the step, in closed
+        form unless it rises relative to the air; the landed ones do not move)."""
         p = self.params
         inflation_s = self._inflation_s
         age = self.age
-        nan = np.isnan(age)
-        if nan.any():  # (an open agent's clock is known after its first open step)
-            age[nan[:, LATE]] = inflation_s
-            age = np.where(np.isnan(age), inflation_s, age)
-        age = np.maximum(age, inflation_s)
+        if landed is None:
+            nan = np.isnan(age)
+            if nan.any():  # (an open agent's clock is known after its first open step)
+                age[nan[:, LATE]] = inflation_s
+                age = np.where(np.isnan(age), inflation_s, age)
+            age = np.maximum(age, inflation_s)
+        else:
+            airborne = ~landed
+            a = age[airborne]
+            nan = np.isnan(a)
+            if nan.any():
+                a[nan[:, LATE]] = inflation_s
+                a = np.where(np.isnan(a), inflation_s, a)
+            age[airborne] = np.maximum(a, inflation_s)
         lane_brake = brake[:, None].repeat(_N_LANES, axis=1)
         shift = np.where(brake + _BRAKE_STEP <= self._brake_max, _BRAKE_STEP, -_BRAKE_STEP)
         lane_brake[:, BRAKED] += shift
@@ -642,24 +656,40 @@ class SinkModel:
         braked = 2.0 * p.mass * p.g / (p.rho * v_t * v_t)
         vz = self.vz
         exact_lanes = (vz <= 0.0) & self.closed_form  # falling or at rest
-        if exact_lanes.all():
+        if landed is None and exact_lanes.all():
             vz, z = _drag_fall(vz, p.rho * braked / (2.0 * p.mass), p.g, dt)
         else:
             vz = vz.copy()
             z = np.zeros_like(vz)
+            if landed is not None:
+                exact_lanes &= airborne[:, None]
             if exact_lanes.any():
                 k = p.rho * braked[exact_lanes] / (2.0 * p.mass)
                 vz[exact_lanes], z[exact_lanes] = _drag_fall(vz[exact_lanes], k, p.g, dt)
-            rk4 = ~exact_lanes
-            vz[rk4], z[rk4] = self._rk4(age[rk4], braked[rk4], np.ones(rk4.sum(), bool),
-                                        vz[rk4], dt, eps)  # fmt: skip
+            rk4 = ~exact_lanes if landed is None else ~exact_lanes & airborne[:, None]
+            if rk4.any():
+                vz[rk4], z[rk4] = self._rk4(age[rk4], braked[rk4], np.ones(rk4.sum(), bool),
+                                            vz[rk4], dt, eps)  # fmt: skip
+        if landed is None:
+            opens = None
+        else:  # the landed agents' clocks, as the general step reads them (open: 0)
+            opens = np.zeros((self.n, _N_LANES))
+            base = age[landed]
+            base = np.where(np.isnan(base), -np.inf, base)
+            first = np.ceil((inflation_s - eps - base) / (dt / int(p.substeps)))
+            opens[landed] = np.maximum(np.minimum(first, _FLOAT_MAX), 0.0) / int(p.substeps)
+            vz[landed] = 0.0
         age += dt
         self.vz = vz
         self.age = age
         self.t += dt
         self.dz_dbrake = (z[:, BRAKED] - z[:, LATE]) / shift
-        self.open_from = np.zeros(self.n)  # open from the start of the step
-        self.open_from_early = np.zeros(self.n)
+        if opens is None:
+            self.open_from = np.zeros(self.n)  # open from the start of the step
+            self.open_from_early = np.zeros(self.n)
+        else:
+            self.open_from = opens[:, LATE].copy()
+            self.open_from_early = opens[:, EARLY].copy()
         self.dz_early = z[:, EARLY].copy()
         dz = z[:, LATE].copy()
         var = (z[:, EARLY] - dz) ** 2 / 3.0
@@ -992,9 +1022,9 @@ class SelfLocalization:
 
         # the part [start, end] of the step (fractions) with the canopy open
         was_open = None if all_open else before == PHASE_OPEN
-        # the common step: every agent open all of it (start 0, end 1, no duration variance),
-        # whose constant parts of F and Q are built once
-        steady = all_open or (not any_landing and was_open.all())
+        # the common step: every agent open all of it (start 0, end 1, no duration variance)
+        # or landed before it (not moved), whose constant parts of F and Q are built once
+        steady = all_open or (not any_landing and (was_open | landed).all())
         x = self._x
         P = self._P
         if steady:
@@ -1027,7 +1057,7 @@ class SelfLocalization:
 
         d = self.dim
         delta = np.zeros((n, d))
-        if steady and not self.unicycle:
+        if steady and not self.unicycle and not any_landed:
             F = self._F_steady  # not written
         else:
             F = (self._F_steady if steady else self._eye_stack).copy()
@@ -1060,6 +1090,10 @@ class SelfLocalization:
             Q[:, IZ, IZ] += self._q_z_wind + var_z
             if d > N_STATE and self.unicycle:
                 delta[:, IX:IY + 1] += dt * x[:, WIND]
+            if any_landed:  # (what the landed agents got above is discarded)
+                delta[landed] = 0.0
+                Q[landed] = 0.0
+                F[landed] = self._eye
         else:
             q_xy = (cfg.wind_sigma_mps * dt * end) ** 2 + (speed * dt) ** 2 * duration_var
             Q[:, IX, IX] += q_xy
