@@ -485,20 +485,22 @@ class SinkModel:
         h = dt / m
         vz = vz.copy()
         z = np.zeros_like(vz)
+        # the drag coefficients ρ CdA / (2 m) of every substep (rows) at its start, middle and
+        # end, all at once (the arithmetic of _ramp and _accel, per substep)
+        a0 = (np.arange(m) * h)[:, None] + base[None, :]  # base + j h
+        # like the plant, whether the canopy is open is decided at each substep start
+        is_open = open_now[None, :] | (a0 >= p.inflation_s - eps)
+        k0, kh, k1 = (p.rho * np.where(is_open, braked, self._ramp(a)) / (2.0 * p.mass)
+                      for a in (a0, a0 + 0.5 * h, a0 + h))  # fmt: skip
+        g = -p.g
         for j in range(m):
-            a0 = base + j * h
-            # like the plant, whether the canopy is open is decided at each substep start
-            is_open = open_now | (a0 >= p.inflation_s - eps)
-            c0 = np.where(is_open, braked, self._ramp(a0))
-            ch = np.where(is_open, braked, self._ramp(a0 + 0.5 * h))
-            c1 = np.where(is_open, braked, self._ramp(a0 + h))
-            k1v = self._accel(c0, vz)
+            k1v = g - k0[j] * vz * np.abs(vz)
             k2z = vz + 0.5 * h * k1v
-            k2v = self._accel(ch, k2z)
+            k2v = g - kh[j] * k2z * np.abs(k2z)
             k3z = vz + 0.5 * h * k2v
-            k3v = self._accel(ch, k3z)
+            k3v = g - kh[j] * k3z * np.abs(k3z)
             k4z = vz + h * k3v
-            k4v = self._accel(c1, k4z)
+            k4v = g - k1[j] * k4z * np.abs(k4z)
             z += h / 6.0 * (vz + 2 * k2z + 2 * k3z + k4z)
             vz += h / 6.0 * (k1v + 2 * k2v + 2 * k3v + k4v)
         return vz, z
