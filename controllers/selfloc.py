@@ -2,7 +2,11 @@
 agent, driven by the agent's own commands, its phase, GPS fixes and a compass
 (report §III-A, §IV-B; models §II-A, §II-B; code notes §2.2, §2.3). The filters of all agents
 are batched (stacked arrays, no loop over the agents) with filterpy's equations; one filterpy
-filter per agent (``tests/controllers/oracle_selfloc.py``) is the reference of the tests.
+filter per agent (``tests/controllers/oracle_selfloc.py``) is the reference of the tests. The
+step in which every agent is open at both ends or landed before it (the common one) skips the
+masks of the other phases and the duration terms, which are then exactly zero (F's wind carry
+and Q's constant part are built once), and the three commands' clipped-normal moments are one
+pass: the same arithmetic, to the bit.
 
 State and shapes
 ----------------
@@ -170,35 +174,56 @@ def wrap_angle(a: np.ndarray | float) -> np.ndarray:
     return np.where(w >= np.pi, -np.pi, w)  # the modulo can round up to 2π
 
 
-def _phi(z: np.ndarray) -> np.ndarray:
-    return np.exp(-0.5 * z * z) / np.sqrt(2 * np.pi)
+_SQRT_2PI = np.sqrt(2 * np.pi)
 
 
-def clipped_normal_moments(mu: np.ndarray, sigma: np.ndarray | float, lo: float, hi: float
+def clipped_normal_moments(mu: np.ndarray, sigma: np.ndarray | float,
+                           lo: np.ndarray | float, hi: np.ndarray | float
                            ) -> tuple[np.ndarray, np.ndarray]:  # fmt: skip
     """Mean and variance of ``clip(mu + sigma n, lo, hi)``, ``n ~ N(0, 1)`` (closed form).
 
-    mu : (...) ; sigma >= 0 scalar or (...); lo < hi finite. With sigma = 0: (clip(mu), 0).
+    mu : (...) ; sigma >= 0 scalar or (...); lo < hi finite, scalars or broadcasting with mu
+    (e.g. one bound per column). With sigma = 0: (clip(mu), 0).
     """
     mu = np.asarray(mu, float)
     sigma = np.broadcast_to(np.asarray(sigma, float), mu.shape)
+    pos = sigma > 0
+    if pos.all():  # no subsetting
+        m, s, lo_p, hi_p = mu, sigma, lo, hi
+    elif not pos.any():
+        return np.clip(mu, lo, hi), np.zeros_like(mu)
+    else:
+        m, s = mu[pos], sigma[pos]
+        lo_p, hi_p = (np.broadcast_to(np.asarray(b, float), mu.shape)[pos] for b in (lo, hi))
+    lohi = np.array(np.broadcast_arrays(np.asarray(lo_p, float), np.asarray(hi_p, float)))
+    mean, var = _clipped_moments(m, s, lohi.reshape((2,) + (1,) * (m.ndim + 1 - lohi.ndim)
+                                                    + lohi.shape[1:]))  # fmt: skip
+    if pos.all():
+        return mean, var
     out_mean = np.clip(mu, lo, hi)
     out_var = np.zeros_like(mu)
-    pos = sigma > 0
-    if not np.any(pos):
-        return out_mean, out_var
-    m, s = mu[pos], sigma[pos]
-    a, b = (lo - m) / s, (hi - m) / s
-    pa, pb = ndtr(a), ndtr(b)
-    fa, fb = _phi(a), _phi(b)
-    inside = pb - pa
-    mean = lo * pa + hi * (1 - pb) + m * inside + s * (fa - fb)
-    # E[(m + s z)^2 ; a < z < b] with ∫ z² φ = [Φ − z φ]
-    second = (lo * lo * pa + hi * hi * (1 - pb) + m * m * inside + 2 * m * s * (fa - fb)
-              + s * s * (inside + a * fa - b * fb))  # fmt: skip
     out_mean[pos] = mean
-    out_var[pos] = np.maximum(second - mean * mean, 0.0)
+    out_var[pos] = var
     return out_mean, out_var
+
+
+def _clipped_moments(m: np.ndarray, s: np.ndarray, lohi: np.ndarray
+                     ) -> tuple[np.ndarray, np.ndarray]:  # fmt: skip
+    """:func:`clipped_normal_moments` where every s > 0, the bounds ``lohi = [lo, hi]``
+    stacked on a first axis (and broadcasting with m)."""
+    # both tails at once: [a, b] = ([lo, hi] - m) / s, their Φ and φ
+    ab = (lohi - m) / s
+    pab = ndtr(ab)
+    fab = np.exp(-0.5 * ab * ab) / _SQRT_2PI
+    (lo, hi), (a, b), (pa, pb), (fa, fb) = lohi, ab, pab, fab
+    inside = pb - pa
+    above = 1 - pb
+    df = fa - fb
+    mean = lo * pa + hi * above + m * inside + s * df
+    # E[(m + s z)^2 ; a < z < b] with ∫ z² φ = [Φ − z φ]
+    second = (lo * lo * pa + hi * hi * above + m * m * inside + 2 * m * s * df
+              + s * s * (inside + a * fa - b * fb))  # fmt: skip
+    return mean, np.maximum(second - mean * mean, 0.0)
 
 
 _GH_NODES, _GH_WEIGHTS = np.polynomial.hermite_e.hermegauss(7)
@@ -274,6 +299,38 @@ def unicycle_arc(theta: np.ndarray, v: np.ndarray, omega: np.ndarray,
     )  # fmt: skip
 
 
+_EPS = np.finfo(float).eps
+
+
+def _arc(theta: np.ndarray, v: np.ndarray, omega: np.ndarray, dt: np.ndarray) -> Arc:
+    """:func:`unicycle_arc` of arrays of one shape (no broadcasting), with np.sinc inlined
+    (its arithmetic: sin(π x) / (π x), eps where π x = 0)."""
+    half = 0.5 * omega * dt
+    y = np.pi * (half / np.pi)
+    y = np.where(y, y, _EPS)
+    k = np.sin(y) / y  # sin(half)/half
+    small = np.abs(half) < 1e-4
+    # dk/dhalf = (half cos half − sin half) / half², series −half/3 + half³/30 near 0
+    if small.any():
+        safe = np.where(small, 1.0, half)
+        dk = np.where(small, -half / 3 + half**3 / 30,
+                      (safe * np.cos(safe) - np.sin(safe)) / safe**2)  # fmt: skip
+    else:
+        dk = (half * np.cos(half) - np.sin(half)) / half**2
+    mid = theta + half
+    c, s = np.cos(mid), np.sin(mid)
+    vdk = v * dt * k
+    dx = vdk * c
+    dy = vdk * s
+    dtk = dt * k
+    w = 0.5 * v * dt * dt
+    kc, ks = k * c, k * s
+    return Arc(
+        dx=dx, dy=dy, dx_dtheta=-dy, dy_dtheta=dx, dx_dv=dtk * c, dy_dv=dtk * s,
+        dx_domega=w * (dk * c - ks), dy_domega=w * (dk * s + kc),
+    )  # fmt: skip
+
+
 # ---------------------------------------------------------------------------------------------
 # vertical model
 
@@ -300,16 +357,23 @@ def constant_drag_fall(vz0: np.ndarray, k: np.ndarray | float, g: float, t: floa
     (``cosh(a + τ)/cosh a = e^τ (1 + r E)/(1 + r)`` with ``r = e^{−2a} = (1 − w)/(1 + w)``, and
     the same with ``r = −e^{−2b}`` for sinh). Returns ``(v(t), Δz = −s)`` (m/s, m).
     """
-    u0 = -np.asarray(vz0, float)
-    if np.any(u0 < 0):
+    if np.any(np.asarray(vz0, float) > 0):
         raise ValueError("constant_drag_fall needs vz0 <= 0 (falling or at rest)")
+    return _drag_fall(vz0, k, g, t)
+
+
+def _drag_fall(vz0: np.ndarray, k: np.ndarray | float, g: float, t: float
+               ) -> tuple[np.ndarray, np.ndarray]:  # fmt: skip
+    """:func:`constant_drag_fall` without the check of vz0."""
+    u0 = -np.asarray(vz0, float)
     v_t = np.sqrt(g / np.asarray(k, float))
     w = u0 / v_t
     tau = g * t / v_t
-    e = np.exp(-2.0 * tau)
+    m2tau = -2.0 * tau
+    e = np.exp(m2tau)
     one_minus_w = 1.0 - w
     u = v_t * (1.0 - 2.0 * one_minus_w * e / ((1.0 + w) + one_minus_w * e))
-    s = v_t * v_t / g * (tau + np.log1p(np.expm1(-2.0 * tau) * one_minus_w / 2.0))
+    s = v_t * v_t / g * (tau + np.log1p(np.expm1(m2tau) * one_minus_w / 2.0))
     return -u, -s
 
 
@@ -319,6 +383,7 @@ def constant_drag_fall(vz0: np.ndarray, k: np.ndarray | float, g: float, t: floa
 LATE, EARLY, BRAKED = 0, 1, 2
 _N_LANES = 3
 _BRAKE_STEP = 1e-3  # m/s
+_FLOAT_MAX = np.finfo(float).max
 
 
 class SinkModel:
@@ -356,7 +421,8 @@ class SinkModel:
     Lanes with a constant drag area over the step (closed all of it, open from its start, or
     landed) and a falling or resting air velocity use the exact :func:`constant_drag_fall`;
     the others (inflating, a deployment at a known instant inside the step, an upward air
-    velocity) the RK4 substeps.
+    velocity) the RK4 substeps. A step in which every agent is open or landed at both ends (the
+    common one) skips the masks of the other phases (the same arithmetic).
 
     Parameters
     ----------
@@ -390,6 +456,9 @@ class SinkModel:
         #: solve the constant-drag lanes in closed form (False: RK4 substeps for every lane,
         #: the reference of the tests)
         self.closed_form = True
+        self._inflation_s, self._brake_max = float(params.inflation_s), params.brake_max
+        self._v_open = params.v_open
+        self._v_min = params.brake_min_fraction * params.v_open
 
     @property
     def air_velocity(self) -> np.ndarray:
@@ -416,20 +485,22 @@ class SinkModel:
         h = dt / m
         vz = vz.copy()
         z = np.zeros_like(vz)
+        # the drag coefficients ρ CdA / (2 m) of every substep (rows) at its start, middle and
+        # end, all at once (the arithmetic of _ramp and _accel, per substep)
+        a0 = (np.arange(m) * h)[:, None] + base[None, :]  # base + j h
+        # like the plant, whether the canopy is open is decided at each substep start
+        is_open = open_now[None, :] | (a0 >= p.inflation_s - eps)
+        k0, kh, k1 = (p.rho * np.where(is_open, braked, self._ramp(a)) / (2.0 * p.mass)
+                      for a in (a0, a0 + 0.5 * h, a0 + h))  # fmt: skip
+        g = -p.g
         for j in range(m):
-            a0 = base + j * h
-            # like the plant, whether the canopy is open is decided at each substep start
-            is_open = open_now | (a0 >= p.inflation_s - eps)
-            c0 = np.where(is_open, braked, self._ramp(a0))
-            ch = np.where(is_open, braked, self._ramp(a0 + 0.5 * h))
-            c1 = np.where(is_open, braked, self._ramp(a0 + h))
-            k1v = self._accel(c0, vz)
+            k1v = g - k0[j] * vz * np.abs(vz)
             k2z = vz + 0.5 * h * k1v
-            k2v = self._accel(ch, k2z)
+            k2v = g - kh[j] * k2z * np.abs(k2z)
             k3z = vz + 0.5 * h * k2v
-            k3v = self._accel(ch, k3z)
+            k3v = g - kh[j] * k3z * np.abs(k3z)
             k4z = vz + h * k3v
-            k4v = self._accel(c1, k4z)
+            k4v = g - k1[j] * k4z * np.abs(k4z)
             z += h / 6.0 * (vz + 2 * k2z + 2 * k3z + k4z)
             vz += h / 6.0 * (k1v + 2 * k2v + 2 * k3v + k4v)
         return vz, z
@@ -443,77 +514,102 @@ class SinkModel:
         Returns ``dz`` (N,) the predicted height change (m, without wind) and ``var`` (N,) the
         extra z variance (m²) from the unknown moment of a deployment inside the step.
         """
-        p = self.params
         n = self.n
         before = np.asarray(phase_before).astype(int).reshape(-1)
         after = np.asarray(phase_after).astype(int).reshape(-1)
-        brake = np.clip(np.asarray(brake, float).reshape(-1), 0.0, p.brake_max)
+        brake = np.asarray(brake, float).reshape(-1)
         if before.shape != (n,) or after.shape != (n,) or brake.shape != (n,):
             raise ValueError(f"phase_before, phase_after and brake must have shape ({n},)")
         if not dt > 0:
             raise ValueError(f"dt must be > 0, not {dt!r}")
+        return self._predict(before, after, brake, dt)
+
+    def _predict(self, before: np.ndarray, after: np.ndarray, brake: np.ndarray, dt: float,
+                 all_open: bool | None = None) -> tuple[np.ndarray, np.ndarray]:  # fmt: skip
+        """:meth:`predict` on validated arguments (int phases (N,), brake (N,), dt > 0;
+        ``all_open``: whether every agent is open at both ends, if the caller knows)."""
+        p = self.params
+        inflation_s, brake_max = self._inflation_s, self._brake_max
+        brake = np.clip(brake, 0.0, brake_max)
         eps = 1e-9 * (1.0 + abs(self.t) + dt)
         known_at = p.deploy_time if p.deploy_time >= 0 else None  # s after the plant's start
+        if all_open is None:
+            all_open = (before == PHASE_OPEN).all() and (after == PHASE_OPEN).all()
+        if all_open:
+            return self._predict_open(brake, dt, eps)
+        landed = before == PHASE_LANDED
+        if ((before == after) & (landed | (before == PHASE_OPEN))).all():  # open or landed
+            return self._predict_open(brake, dt, eps, landed)
         age = self.age
         # the reported phase overrides the onboard clock
         age[before == PHASE_FREE_FALL] = np.nan
-        unseen = np.isnan(age[:, LATE]) & np.isin(before, (PHASE_OPENING, PHASE_OPEN))
-        since = self.t - known_at if known_at is not None and known_at <= self.t + eps else 0.0
-        age[unseen & (before == PHASE_OPENING)] = since  # deployment not seen: known, or now
-        age[unseen & (before == PHASE_OPEN)] = p.inflation_s
-        open_now = before == PHASE_OPEN
-        age[open_now] = np.maximum(np.nan_to_num(age[open_now], nan=p.inflation_s), p.inflation_s)
-        deploying = (before == PHASE_FREE_FALL) & np.isin(after, (PHASE_OPENING, PHASE_OPEN))
+        opening, open_now = before == PHASE_OPENING, before == PHASE_OPEN
+        unseen = np.isnan(age[:, LATE]) & (opening | open_now)
+        if unseen.any():
+            since = self.t - known_at if known_at is not None and known_at <= self.t + eps else 0.0
+            age[unseen & opening] = since  # deployment not seen: known, or now
+            age[unseen & open_now] = inflation_s
+        if open_now.any():
+            a = age[open_now]
+            age[open_now] = np.maximum(np.where(np.isnan(a), inflation_s, a), inflation_s)
+        deploying = (before == PHASE_FREE_FALL) & ((after == PHASE_OPENING) | (after == PHASE_OPEN))
         scheduled = (known_at is not None) and (self.t - eps < known_at <= self.t + dt + eps)
-        exact = deploying & scheduled
-        guess = deploying & ~exact
-        if scheduled:
+        guess = np.zeros(self.n, bool) if scheduled else deploying
+        if scheduled and deploying.any():
             # the switch at the known instant inside the step (negative age = still closed)
-            age[exact] = -min(max(known_at - self.t, 0.0), dt)
-        age[guess, EARLY] = 0.0  # the EARLY hypothesis: deployed at the start of this step
+            age[deploying] = -min(max(known_at - self.t, 0.0), dt)
+        guessed = guess.any()
+        if guessed:
+            age[guess, EARLY] = 0.0  # the EARLY hypothesis: deployed at the start of this step
         landed = before == PHASE_LANDED
 
-        lane_brake = np.stack([brake, brake, brake], axis=1)
-        shift = np.where(brake + _BRAKE_STEP <= p.brake_max, _BRAKE_STEP, -_BRAKE_STEP)
+        lane_brake = brake[:, None].repeat(_N_LANES, axis=1)
+        shift = np.where(brake + _BRAKE_STEP <= brake_max, _BRAKE_STEP, -_BRAKE_STEP)
         lane_brake[:, BRAKED] += shift
         # keep the BRAKED lane's memory consistent when the sign of its brake shift flips
         flip = shift != self._shift
-        self.vz[flip, BRAKED] = 2 * self.vz[flip, LATE] - self.vz[flip, BRAKED]
+        if flip.any():
+            self.vz[flip, BRAKED] = 2 * self.vz[flip, LATE] - self.vz[flip, BRAKED]
         self._shift = shift
         m = int(p.substeps)
         h = dt / m
-        v_t = np.maximum(p.v_open - lane_brake, p.brake_min_fraction * p.v_open)
+        v_t = np.maximum(self._v_open - lane_brake, self._v_min)
         braked = 2.0 * p.mass * p.g / (p.rho * v_t * v_t)
         base = np.where(np.isnan(age), -np.inf, age)  # -inf: closed for the whole step
-        open_now2 = np.broadcast_to(open_now[:, None], base.shape)
+        open_now2 = open_now[:, None].repeat(_N_LANES, axis=1)
         # first substep at whose start the canopy is open (the plant's open flag), as a
-        # fraction of the step
-        with np.errstate(invalid="ignore"):
-            first = np.ceil((p.inflation_s - eps - base) / h)
-        first = np.where(open_now2, 0.0, np.maximum(np.nan_to_num(first, nan=np.inf), 0))
+        # fraction of the step (never NaN: base is finite or -inf; +inf -> the largest float,
+        # as nan_to_num gives it)
+        first = np.ceil((inflation_s - eps - base) / h)
+        first = np.where(open_now2, 0.0, np.maximum(np.minimum(first, _FLOAT_MAX), 0.0))
         opens = first / m  # > 1: not within this step
         vz = self.vz.copy()
-        z = np.zeros_like(vz)
         # lanes whose drag area is the same through the step: open (by the phase or by the
         # clock from the first substep on), or closed and staying so; landed lanes do not move
-        open_all = open_now2 | (base >= p.inflation_s - eps)
+        open_all = open_now2 | (base >= inflation_s - eps)
         steady = open_all | (base + dt < 0)
-        moving = ~np.broadcast_to(landed[:, None], base.shape)
+        moving = ~landed[:, None]
         exact_lanes = moving & steady & (vz <= 0.0) & self.closed_form  # falling or at rest
-        if exact_lanes.any():
-            cda = np.where(open_all, braked, p.cda_closed)[exact_lanes]
-            k = p.rho * cda / (2.0 * p.mass)
-            vz[exact_lanes], z[exact_lanes] = constant_drag_fall(vz[exact_lanes], k, p.g, dt)
-        # RK4 substeps for the rest: a drag area that changes inside the step (inflation, a
-        # deployment at a known instant), or a lane rising relative to the air
-        rk4 = moving & ~exact_lanes
-        if rk4.any():
-            vz[rk4], z[rk4] = self._rk4(base[rk4], braked[rk4], open_now2[rk4], vz[rk4], dt,
-                                        eps)  # fmt: skip
-        z[landed] = 0.0
+        if exact_lanes.all():  # the common step: every lane in closed form, no mask
+            k = p.rho * np.where(open_all, braked, p.cda_closed) / (2.0 * p.mass)
+            vz, z = _drag_fall(vz, k, p.g, dt)
+        else:
+            z = np.zeros_like(vz)
+            if exact_lanes.any():
+                cda = np.where(open_all, braked, p.cda_closed)[exact_lanes]
+                k = p.rho * cda / (2.0 * p.mass)
+                vz[exact_lanes], z[exact_lanes] = _drag_fall(vz[exact_lanes], k, p.g, dt)
+            # RK4 substeps for the rest: a drag area that changes inside the step (inflation, a
+            # deployment at a known instant), or a lane rising relative to the air
+            rk4 = moving & ~exact_lanes
+            if rk4.any():
+                vz[rk4], z[rk4] = self._rk4(base[rk4], braked[rk4], open_now2[rk4], vz[rk4], dt,
+                                            eps)  # fmt: skip
+            # (landed lanes are not moved: their z stays 0)
         age += dt
-        age[guess, LATE] = 0.0  # the clock of the nominal hypothesis starts now
-        age[guess, BRAKED] = 0.0
+        if guessed:
+            age[guess, LATE] = 0.0  # the clock of the nominal hypothesis starts now
+            age[guess, BRAKED] = 0.0
         vz[landed | (after == PHASE_LANDED)] = 0.0
         self.vz = vz
         self.age = age
@@ -521,6 +617,81 @@ class SinkModel:
         self.dz_dbrake = (z[:, BRAKED] - z[:, LATE]) / shift
         self.open_from = opens[:, LATE].copy()
         self.open_from_early = opens[:, EARLY].copy()
+        self.dz_early = z[:, EARLY].copy()
+        dz = z[:, LATE].copy()
+        var = (z[:, EARLY] - dz) ** 2 / 3.0
+        return dz, var
+
+    def _predict_open(self, brake: np.ndarray, dt: float, eps: float,
+                      landed: np.ndarray | None = None
+                      ) -> tuple[np.ndarray, np.ndarray]:  # fmt: skip
+        """:meth:`_predict` of a step in which every agent is open (phase 2) at both ends, or
+        landed at both ends (``landed``, None: none), the common steps: the same arithmetic,
+        without the masks of the other phases (every open lane open all the step, in closed
+        form unless it rises relative to the air; the landed ones do not move)."""
+        p = self.params
+        inflation_s = self._inflation_s
+        age = self.age
+        if landed is None:
+            nan = np.isnan(age)
+            if nan.any():  # (an open agent's clock is known after its first open step)
+                age[nan[:, LATE]] = inflation_s
+                age = np.where(np.isnan(age), inflation_s, age)
+            age = np.maximum(age, inflation_s)
+        else:
+            airborne = ~landed
+            a = age[airborne]
+            nan = np.isnan(a)
+            if nan.any():
+                a[nan[:, LATE]] = inflation_s
+                a = np.where(np.isnan(a), inflation_s, a)
+            age[airborne] = np.maximum(a, inflation_s)
+        lane_brake = brake[:, None].repeat(_N_LANES, axis=1)
+        shift = np.where(brake + _BRAKE_STEP <= self._brake_max, _BRAKE_STEP, -_BRAKE_STEP)
+        lane_brake[:, BRAKED] += shift
+        # keep the BRAKED lane's memory consistent when the sign of its brake shift flips
+        flip = shift != self._shift
+        if flip.any():
+            self.vz[flip, BRAKED] = 2 * self.vz[flip, LATE] - self.vz[flip, BRAKED]
+        self._shift = shift
+        v_t = np.maximum(self._v_open - lane_brake, self._v_min)
+        braked = 2.0 * p.mass * p.g / (p.rho * v_t * v_t)
+        vz = self.vz
+        exact_lanes = (vz <= 0.0) & self.closed_form  # falling or at rest
+        if landed is None and exact_lanes.all():
+            vz, z = _drag_fall(vz, p.rho * braked / (2.0 * p.mass), p.g, dt)
+        else:
+            vz = vz.copy()
+            z = np.zeros_like(vz)
+            if landed is not None:
+                exact_lanes &= airborne[:, None]
+            if exact_lanes.any():
+                k = p.rho * braked[exact_lanes] / (2.0 * p.mass)
+                vz[exact_lanes], z[exact_lanes] = _drag_fall(vz[exact_lanes], k, p.g, dt)
+            rk4 = ~exact_lanes if landed is None else ~exact_lanes & airborne[:, None]
+            if rk4.any():
+                vz[rk4], z[rk4] = self._rk4(age[rk4], braked[rk4], np.ones(rk4.sum(), bool),
+                                            vz[rk4], dt, eps)  # fmt: skip
+        if landed is None:
+            opens = None
+        else:  # the landed agents' clocks, as the general step reads them (open: 0)
+            opens = np.zeros((self.n, _N_LANES))
+            base = age[landed]
+            base = np.where(np.isnan(base), -np.inf, base)
+            first = np.ceil((inflation_s - eps - base) / (dt / int(p.substeps)))
+            opens[landed] = np.maximum(np.minimum(first, _FLOAT_MAX), 0.0) / int(p.substeps)
+            vz[landed] = 0.0
+        age += dt
+        self.vz = vz
+        self.age = age
+        self.t += dt
+        self.dz_dbrake = (z[:, BRAKED] - z[:, LATE]) / shift
+        if opens is None:
+            self.open_from = np.zeros(self.n)  # open from the start of the step
+            self.open_from_early = np.zeros(self.n)
+        else:
+            self.open_from = opens[:, LATE].copy()
+            self.open_from_early = opens[:, EARLY].copy()
         self.dz_early = z[:, EARLY].copy()
         dz = z[:, LATE].copy()
         var = (z[:, EARLY] - dz) ** 2 / 3.0
@@ -605,7 +776,7 @@ def _scipy_inv(a: np.ndarray) -> np.ndarray:
 
 
 def _symmetrize(P: np.ndarray) -> np.ndarray:
-    return 0.5 * (P + np.swapaxes(P, -1, -2))
+    return 0.5 * (P + P.swapaxes(-1, -2))
 
 
 def _mv(A: np.ndarray, v: np.ndarray) -> np.ndarray:
@@ -613,14 +784,16 @@ def _mv(A: np.ndarray, v: np.ndarray) -> np.ndarray:
     return (A @ v[..., None])[..., 0]
 
 
-def _joseph(P: np.ndarray, K: np.ndarray, cols: slice, R: np.ndarray) -> np.ndarray:
+def _joseph(P: np.ndarray, K: np.ndarray, cols: slice, R: np.ndarray,
+            eye: np.ndarray | None = None) -> np.ndarray:  # fmt: skip
     """Joseph-form posterior covariance ``(I − K H) P (I − K H)ᵀ + K R Kᵀ`` of stacked filters
     (n, d, d) with gains K (n, d, m) and a selection ``H = I[cols]`` (m rows of the identity),
-    as filterpy's KalmanFilter / ExtendedKalmanFilter update computes it."""
+    as filterpy's KalmanFilter / ExtendedKalmanFilter update computes it (``eye``: the stacked
+    identity of P's shape, if the caller holds one)."""
     d = P.shape[-1]
-    i_kh = np.broadcast_to(np.eye(d), P.shape).copy()
+    i_kh = (np.broadcast_to(np.eye(d), P.shape) if eye is None else eye).copy()
     i_kh[:, :, cols] -= K  # I − K H, with K H = K in the selected columns, 0 elsewhere
-    return i_kh @ P @ np.swapaxes(i_kh, 1, 2) + (K @ R) @ np.swapaxes(K, 1, 2)
+    return i_kh @ P @ i_kh.swapaxes(1, 2) + (K @ R) @ K.swapaxes(1, 2)
 
 
 class _AgentFilter:
@@ -684,6 +857,31 @@ class SelfLocalization:
         self._x_prior, self._P_prior = self._x.copy(), self._P.copy()
         #: per-agent views (``filters[i].x``, ``filters[i].P``) into the batched state
         self.filters = [_AgentFilter(self, i) for i in range(n)]
+        self._eye = np.eye(d)
+        self._eye_stack = np.broadcast_to(self._eye, (n, d, d)).copy()  # copied, never written
+        # the step in which every agent is open all of it: dt_eff = dt, the constant parts of
+        # F (the wind's carry) and Q (the wind σ on x and y, the wind states' walk)
+        dt = cfg.dt
+        self._dt_n = np.full(n, dt * 1.0)
+        self._F_steady = self._eye_stack.copy()
+        q_steady = np.zeros((d, d))
+        q_steady[IX, IX] = q_steady[IY, IY] = (cfg.wind_sigma_mps * dt * 1.0) ** 2
+        self._q_z_wind = (cfg.wind_sigma_mps * dt) ** 2
+        if d > N_STATE:
+            self._F_steady[:, IX, IWX] = self._F_steady[:, IY, IWY] = dt * 1.0
+            q_steady[IWX, IWX] = q_steady[IWY, IWY] = cfg.wind_walk_mps**2 * dt
+        self._Q_steady = np.broadcast_to(q_steady, (n, d, d)).copy()
+        # the commands' noise σ and bounds: (v, ω, brake) for the unicycle, the brake for both
+        sink = cfg.sink
+        self._cmd_sigma = np.array([cfg.noise_fraction * cfg.v_max,
+                                    cfg.noise_fraction * cfg.omega_max,
+                                    cfg.noise_fraction * sink.brake_max])  # fmt: skip
+        self._cmd_lo = np.array([0.0, -cfg.omega_max, 0.0])
+        self._cmd_hi = np.array([cfg.v_max, cfg.omega_max, sink.brake_max])
+        # ... per agent (contiguous (N, 3) and (2, N, 3): no broadcasting in the hot path)
+        self._cmd_noisy = bool(np.all(self._cmd_sigma > 0))
+        self._cmd_sigma_n = np.tile(self._cmd_sigma, (n, 1))
+        self._cmd_lohi_n = np.stack([np.tile(self._cmd_lo, (n, 1)), np.tile(self._cmd_hi, (n, 1))])
         self._r_gps = cfg.gps_sigma_m**2 * np.eye(3)
         self._r_compass = np.array([[cfg.compass_sigma_rad**2]])
         nan = np.full(n, np.nan)
@@ -751,10 +949,12 @@ class SelfLocalization:
         """(N,) variances of the heading estimates (rad²), for who tracks these agents."""
         return self._P[:, ITHETA, ITHETA].copy()
 
-    def _set(self, rows: np.ndarray | slice, x: np.ndarray, P: np.ndarray) -> None:
+    def _set(self, rows: np.ndarray | slice, x: np.ndarray, P: np.ndarray,
+             own: bool = False) -> None:  # fmt: skip
         """Store the states of ``rows`` with the heading wrapped (0 for the linear kind) and
-        the covariances symmetrized."""
-        x = x.copy()
+        the covariances symmetrized (``own``: x is the caller's scratch, wrapped in place)."""
+        if not own:
+            x = x.copy()
         x[:, ITHETA] = _wrap(x[:, ITHETA]) if self.unicycle else 0.0
         self._x[rows] = x
         self._P[rows] = _symmetrize(P)
@@ -766,7 +966,7 @@ class SelfLocalization:
         if phase.shape != (self.n,):
             raise ValueError(f"{name} of shape {phase.shape}, expected ({self.n},)")
         phase = phase.astype(int)
-        if np.any((phase < 0) | (phase > 3)):
+        if (phase & -4).any():  # some bit other than the two of 0..3: outside 0..3
             raise ValueError(f"{name} must hold phases 0..3")
         return phase
 
@@ -789,50 +989,83 @@ class SelfLocalization:
         u = np.asarray(commands, float)
         if u.shape != (n, 3):
             raise ValueError(f"commands of shape {u.shape}, expected ({n}, 3)")
-        if not np.all(np.isfinite(u)):
+        if not np.isfinite(u).all():
             raise ValueError("commands must be finite")
         before = self._check_phases(phase_before, "phase_before")
         after = self._check_phases(phase_after, "phase_after")
-        sink = cfg.sink
-        landed = before == PHASE_LANDED
-        landing = ~landed & (after == PHASE_LANDED)
+        # the common step: every agent open at both ends (no masks of the other phases)
+        all_open = bool((before == PHASE_OPEN).all() and (after == PHASE_OPEN).all())
+        if all_open:
+            landed = landing = None
+            any_landed = any_landing = False
+        else:
+            landed = before == PHASE_LANDED
+            landing = ~landed & (after == PHASE_LANDED)
+            any_landed, any_landing = landed.any(), landing.any()
 
+        # the mean and variance of the applied (noisy, saturated) commands: v, ω and the brake
+        # at once for the unicycle, the brake for the linear kind
+        if self.unicycle:
+            if self._cmd_noisy:
+                u_mean, u_var = _clipped_moments(u, self._cmd_sigma_n, self._cmd_lohi_n)
+            else:
+                u_mean, u_var = clipped_normal_moments(u, self._cmd_sigma, self._cmd_lo,
+                                                       self._cmd_hi)  # fmt: skip
+            b_mean, b_var = u_mean[:, 2], u_var[:, 2]
+        elif self._cmd_noisy:
+            b_mean, b_var = _clipped_moments(u[:, 2], self._cmd_sigma_n[:, 2],
+                                             self._cmd_lohi_n[:, :, 2])  # fmt: skip
+        else:
+            b_mean, b_var = clipped_normal_moments(u[:, 2], self._cmd_sigma[2], 0.0,
+                                                   self._cmd_hi[2])  # fmt: skip
         # vertical: the onboard drag model with the mean applied brake
-        sigma_b = cfg.noise_fraction * sink.brake_max
-        b_mean, b_var = clipped_normal_moments(u[:, 2], sigma_b, 0.0, sink.brake_max)
-        dz, var_phase = self.sink.predict(before, after, b_mean, dt)
+        dz, var_phase = self.sink._predict(before, after, b_mean, dt, all_open)
         var_z = var_phase + self.sink.dz_dbrake**2 * b_var
 
         # the part [start, end] of the step (fractions) with the canopy open
-        opened = (before != PHASE_OPEN) & (after == PHASE_OPEN)
-        late, early = self.sink.open_from, self.sink.open_from_early
-        unknown = opened & (late > 1.0 + 1e-9)  # opened although the clock says not yet
-        start = np.where(before == PHASE_OPEN, 0.0, np.where(opened, np.minimum(late, 1.0), 1.0))
-        start_early = np.where(opened, np.minimum(early, 1.0), start)
-        start_early = np.where(unknown, 0.0, start_early)
-        x = self.x
-        P = self.P
-        end = np.ones(n)
-        end_var = np.zeros(n)
-        if np.any(landing):  # the fall stopped at the ground: the fraction z_prior / |Δz|
-            fall = np.maximum(-dz[landing], 1e-9)
-            end[landing] = np.clip(x[landing, IZ] / fall, 0.0, 1.0)
-            end_var[landing] = P[landing, IZ, IZ] / fall**2
-        duration = np.maximum(end - start, 0.0)
-        moving = duration > 0
-        dt_eff = dt * duration
-        # variance of the duration (fraction²): the deployment hypotheses and the touchdown
-        duration_var = (start_early - start) ** 2 / 3.0 + np.where(moving | landing, end_var, 0.0)
+        was_open = None if all_open else before == PHASE_OPEN
+        # the common step: every agent open all of it (start 0, end 1, no duration variance)
+        # or landed before it (not moved), whose constant parts of F and Q are built once
+        steady = all_open or (not any_landing and (was_open | landed).all())
+        x = self._x
+        P = self._P
+        if steady:
+            end = duration_var = None
+            dt_eff = self._dt_n
+        else:
+            opened = ~was_open & (after == PHASE_OPEN)
+            if opened.any():
+                late, early = self.sink.open_from, self.sink.open_from_early
+                unknown = opened & (late > 1.0 + 1e-9)  # opened although the clock says not yet
+                start = np.where(was_open, 0.0, np.where(opened, np.minimum(late, 1.0), 1.0))
+                start_early = np.where(opened, np.minimum(early, 1.0), start)
+                start_early = np.where(unknown, 0.0, start_early)
+            else:
+                start = np.where(was_open, 0.0, 1.0)
+                start_early = start
+            end = np.ones(n)
+            # variance of the duration (fraction²): the deployment hypotheses and the touchdown
+            duration_var = (start_early - start) ** 2 / 3.0
+            if any_landing:  # the fall stopped at the ground: the fraction z_prior / |Δz|
+                end_var = np.zeros(n)
+                fall = np.maximum(-dz[landing], 1e-9)
+                end[landing] = np.clip(x[landing, IZ] / fall, 0.0, 1.0)
+                end_var[landing] = P[landing, IZ, IZ] / fall**2
+                duration = np.maximum(end - start, 0.0)
+                duration_var = duration_var + np.where((duration > 0) | landing, end_var, 0.0)
+            else:
+                duration = np.maximum(end - start, 0.0)
+            dt_eff = dt * duration
 
         d = self.dim
         delta = np.zeros((n, d))
-        F = np.broadcast_to(np.eye(d), (n, d, d)).copy()
-        Q = np.zeros((n, d, d))
+        if steady and not self.unicycle and not any_landed:
+            F = self._F_steady  # not written
+        else:
+            F = (self._F_steady if steady else self._eye_stack).copy()
         if self.unicycle:
-            sv, sw = cfg.noise_fraction * cfg.v_max, cfg.noise_fraction * cfg.omega_max
-            v_mean, v_var = clipped_normal_moments(u[:, 0], sv, 0.0, cfg.v_max)
-            w_mean, w_var = clipped_normal_moments(u[:, 1], sw, -cfg.omega_max, cfg.omega_max)
-            arc = unicycle_arc(x[:, ITHETA], v_mean, w_mean, dt_eff)
+            v_mean, w_mean = u_mean[:, 0], u_mean[:, 1]
+            arc = _arc(x[:, ITHETA], v_mean, w_mean, dt_eff)
             delta[:, IX], delta[:, IY] = arc.dx, arc.dy
             delta[:, ITHETA] = w_mean * dt_eff
             F[:, IX, ITHETA] = arc.dx_dtheta
@@ -841,38 +1074,53 @@ class SelfLocalization:
             G[:, IX, 0], G[:, IY, 0] = arc.dx_dv, arc.dy_dv
             G[:, IX, 1], G[:, IY, 1] = arc.dx_domega, arc.dy_domega
             G[:, ITHETA, 1] = dt_eff
-            Q += np.einsum("nik,nk,njk->nij", G, np.stack([v_var, w_var], axis=1), G)
+            Q = np.einsum("nik,nk,njk->nij", G, np.ascontiguousarray(u_var[:, :2]), G)
             speed = v_mean
-            Q[:, ITHETA, ITHETA] += (w_mean * dt) ** 2 * duration_var
+            if not steady:
+                Q[:, ITHETA, ITHETA] += (w_mean * dt) ** 2 * duration_var
         else:
+            Q = np.zeros((n, d, d))
             sv = cfg.noise_fraction * cfg.v_max
             u_mean, u_cov = norm_saturated_moments(u[:, :2], sv, cfg.v_max)
             delta[:, :2] = u_mean * dt_eff[:, None]
             Q[:, :2, :2] += u_cov * (dt_eff**2)[:, None, None]
             speed = np.linalg.norm(u_mean, axis=1)
-        for k in (IX, IY):
-            Q[:, k, k] += (cfg.wind_sigma_mps * dt * end) ** 2 + (speed * dt) ** 2 * duration_var
         delta[:, IZ] = dz
-        Q[:, IZ, IZ] += (cfg.wind_sigma_mps * dt) ** 2 + var_z
-        if d > N_STATE:  # the mean wind carries the agent over the airborne part of the step
-            F[:, IX, IWX] = F[:, IY, IWY] = dt * end
-            if self.unicycle:  # the EKF applies the increment (the KF applies F to x)
-                delta[:, IX:IY + 1] += (dt * end)[:, None] * x[:, WIND]
-            Q[:, IWX, IWX] = Q[:, IWY, IWY] = cfg.wind_walk_mps**2 * dt
-        delta[landed] = 0.0
-        Q[landed] = 0.0
-        F[landed] = np.eye(d)
+        if steady:
+            # the wind and walk terms (q_xy = (σ_w dt)², the duration variance being 0)
+            Q += self._Q_steady
+            Q[:, IZ, IZ] += self._q_z_wind + var_z
+            if d > N_STATE and self.unicycle:
+                delta[:, IX:IY + 1] += dt * x[:, WIND]
+            if any_landed:  # (what the landed agents got above is discarded)
+                delta[landed] = 0.0
+                Q[landed] = 0.0
+                F[landed] = self._eye
+        else:
+            q_xy = (cfg.wind_sigma_mps * dt * end) ** 2 + (speed * dt) ** 2 * duration_var
+            Q[:, IX, IX] += q_xy
+            Q[:, IY, IY] += q_xy
+            Q[:, IZ, IZ] += self._q_z_wind + var_z
+            if d > N_STATE:  # the mean wind carries the agent over the airborne part of the step
+                F[:, IX, IWX] = F[:, IY, IWY] = dt * end
+                if self.unicycle:  # the EKF applies the increment (the KF applies F to x)
+                    delta[:, IX:IY + 1] += (dt * end)[:, None] * x[:, WIND]
+                Q[:, IWX, IWX] = Q[:, IWY, IWY] = cfg.wind_walk_mps**2 * dt
+            if any_landed:
+                delta[landed] = 0.0
+                Q[landed] = 0.0
+                F[landed] = self._eye
 
         # filterpy's predict for every agent at once: x = F x + B u (KF, B = I) or x + u (the
         # EKF's exact increment), P = F P Fᵀ + Q
         x_new = x + delta if self.unicycle else _mv(F, x) + delta
-        P_new = F @ P @ np.swapaxes(F, 1, 2) + Q
-        if np.any(landing):  # on the ground: z = 0, known
+        P_new = F @ P @ F.swapaxes(1, 2) + Q
+        if any_landing:  # on the ground: z = 0, known
             x_new[landing, IZ] = 0.0
             P_new[landing, IZ, :] = 0.0
             P_new[landing, :, IZ] = 0.0
             P_new[landing, IZ, IZ] = LANDED_Z_VAR
-        self._set(slice(None), x_new, P_new)
+        self._set(slice(None), x_new, P_new, own=True)
         self._x_prior, self._P_prior = self._x.copy(), self._P.copy()
 
     # ------------------------------------------------------------------------- update
@@ -895,14 +1143,14 @@ class SelfLocalization:
         compass = np.asarray(compass, float)
         if gps.shape != (n, 3) or valid.shape != (n,) or compass.shape != (n,):
             raise ValueError(f"gps (N, 3), gps_valid (N,) and compass (N,) expected, N = {n}")
-        if not np.all(np.isfinite(gps[valid])):
+        # the agents updated: a slice when all are (views instead of gathered copies)
+        g = slice(None) if valid.all() else np.flatnonzero(valid)
+        if not np.isfinite(gps[g]).all():
             raise ValueError("valid GPS fixes must be finite")
-        self.gps_nis[:] = np.nan
-        self.compass_nis[:] = np.nan
-        self.gps_innovation[:] = np.nan
-        self.compass_innovation[:] = np.nan
-        g = np.flatnonzero(valid)
-        if g.size:
+        if not isinstance(g, slice):  # (else all overwritten below)
+            self.gps_nis.fill(np.nan)
+            self.gps_innovation.fill(np.nan)
+        if n and (isinstance(g, slice) or g.size):
             x, P = self._x[g], self._P[g]
             pht = P[:, :, POS]  # P Hᵀ, H = [I3 0]
             S = pht[:, POS, :] + self._r_gps
@@ -910,21 +1158,34 @@ class SelfLocalization:
             SI = _scipy_inv(S) if self.unicycle else np.linalg.inv(S)
             K = pht @ SI
             y = gps[g] - x[:, POS]
-            self._set(g, x + _mv(K, y), _joseph(P, K, POS, self._r_gps))
+            self._set(g, x + _mv(K, y), self._joseph(P, K, POS, self._r_gps), own=True)
             self.gps_innovation[g] = y
             self.gps_nis[g] = ((y[:, None, :] @ SI)[:, 0, :] * y).sum(axis=1)  # (yᵀ S⁻¹) y
         if self.unicycle:
-            c = np.flatnonzero(np.isfinite(compass))
-            if c.size:
+            finite = np.isfinite(compass)
+            c = slice(None) if finite.all() else np.flatnonzero(finite)
+            if not isinstance(c, slice):
+                self.compass_nis.fill(np.nan)
+                self.compass_innovation.fill(np.nan)
+            if n and (isinstance(c, slice) or c.size):
                 x, P = self._x[c], self._P[c]
                 pht = P[:, :, ITHETA:ITHETA + 1]  # P Hᵀ, H = [0 0 0 1 (0 0)]
                 SI = 1.0 / (pht[:, ITHETA, :] + self._r_compass[0])  # (n, 1)
                 K = pht * SI[:, None, :]
                 y = _wrap(compass[c] - x[:, ITHETA])
                 x_new = x + K[:, :, 0] * y[:, None]
-                self._set(c, x_new, _joseph(P, K, slice(ITHETA, ITHETA + 1), self._r_compass))
+                self._set(c, x_new, self._joseph(P, K, slice(ITHETA, ITHETA + 1),
+                                                 self._r_compass), own=True)  # fmt: skip
                 self.compass_innovation[c] = y
                 self.compass_nis[c] = y * y * SI[:, 0]
+        else:
+            self.compass_nis.fill(np.nan)
+            self.compass_innovation.fill(np.nan)
+
+    def _joseph(self, P: np.ndarray, K: np.ndarray, cols: slice, R: np.ndarray) -> np.ndarray:
+        """:func:`_joseph` with the stacked identity of the block when every agent updates."""
+        eye = self._eye_stack if len(P) == self.n else None
+        return _joseph(P, K, cols, R, eye)
 
     # ------------------------------------------------------------------------- fusion
 
