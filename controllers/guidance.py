@@ -217,76 +217,104 @@ def ik_solves(x0: Sequence[np.ndarray], fixed: Sequence[np.ndarray],
               w: Sequence[float], beta: Sequence[float | np.ndarray], tolerance_m: float = 1e-6,
               max_iterations: int = 50, alpha: float = 1.0) -> list[IkResult]:  # fmt: skip
     """:func:`ik_solve` of A problems at once (item a of every sequence is problem a's), each
-    result as ik_solve gives it, to the bit.
-
-    The problems' agents are laid out in (A, M, 2) arrays, M the largest m; every step runs
-    over all problems at once, the sums over each problem's agents row after row as numpy sums
-    one problem's (m, 2) array; the energies, whose comparison decides the line search, are
-    reduced problem by problem (their dot products as for one problem), and each problem stops
-    on its own (converged, or ``max_iterations``).
+    result as ik_solve gives it, to the bit: the problems are laid out in zero-padded arrays
+    and solved by :func:`_ik_batch`.
     """
     count = len(x0)
-    prepared = []
+    if not count:
+        return []
+    x0_k = [np.asarray(v, float) for v in x0]
+    fixed_k = [np.asarray(v, float).reshape(-1, 2) for v in fixed]
+    rows = np.array([len(v) for v in x0_k])
+    if not np.all(rows > 0):
+        raise ValueError("no movable agent")
+    size = int(rows.max())
+    start, post = np.zeros((count, size, 2)), np.zeros((count, size, 2))
+    b2s = np.zeros((count, size, 1))
+    scalar = np.zeros(count, bool)
     for k in range(count):
-        x0_k = np.asarray(x0[k], float)
-        fixed_k = np.asarray(fixed[k], float).reshape(-1, 2)
-        m, n = len(x0_k), len(x0_k) + len(fixed_k)
-        if m == 0:
-            raise ValueError("no movable agent")
+        m = rows[k]
         beta_k = np.asarray(beta[k], float)
         if beta_k.ndim and beta_k.shape != (m,):
             raise ValueError(f"beta must be a number or have shape ({m},), not {beta_k.shape}")
         if not np.all(beta_k > 0):
             raise ValueError("beta must be > 0")
-        w2 = w[k] * w[k]
-        a = 1.0 / (n * n)
-        if beta_k.ndim:
-            b2 = (beta_k * beta_k)[:, None]  # (m, 1)
-            inv = 1.0 / (w2 + b2)  # D^-1
-            denom = 1.0 + a * float(inv.sum())
-        else:
-            b2 = float(beta_k) ** 2
-            inv = 1.0 / (w2 + b2)
-            denom = 1.0 + a * m * inv
-        prepared.append((x0_k, m, n, w2, a, b2, inv, denom, fixed_k.sum(axis=0)))
-    if not count:
-        return []
-    size = max(p[1] for p in prepared)
-    rows = np.array([p[1] for p in prepared])
-    valid = np.arange(size)[None, :] < rows[:, None]  # (A, M)
-    start = np.zeros((count, size, 2))
-    b2s, invs = np.zeros((count, size, 1)), np.zeros((count, size, 1))
-    post = np.zeros((count, size, 2))
-    for k, (x0_k, m, _, _, _, b2, inv, _, _) in enumerate(prepared):
-        start[k, :m] = x0_k
-        b2s[k, :m] = b2
-        invs[k, :m] = inv
+        start[k, :m] = x0_k[k]
         post[k, :m] = np.asarray(postural[k], float)
-    n_k = np.array([float(p[2]) for p in prepared])[:, None]
-    w2_k = np.array([p[3] for p in prepared], float)
-    a_k = np.array([p[4] for p in prepared], float)[:, None]
-    denom_k = np.array([p[7] for p in prepared], float)[:, None]
-    fixed_sum = np.array([p[8] for p in prepared])
-    want = np.array([np.asarray(d, float) for d in desired])
+        if beta_k.ndim:
+            b2s[k, :m, 0] = beta_k * beta_k
+        else:
+            b2s[k, :m] = float(beta_k) ** 2
+            scalar[k] = True
+    n = np.array([m + len(f) for m, f in zip(rows.tolist(), fixed_k, strict=True)])
+    w_k = np.array([float(v) for v in w])
+    x, error, iterations, converged = _ik_batch(
+        start, rows, np.array([f.sum(axis=0) for f in fixed_k]),
+        n, np.array([np.asarray(d, float) for d in desired]), post, w_k * w_k, b2s, scalar,
+        tolerance_m, max_iterations, alpha,
+    )  # fmt: skip
+    return [IkResult(x=x[k, : rows[k]].copy(), centroid_error_m=float(error[k]),
+                     iterations=int(iterations[k]), converged=bool(converged[k]))
+            for k in range(count)]  # fmt: skip
 
-    def row_sum(x: np.ndarray, which: np.ndarray) -> np.ndarray:
-        """(len(which), 2): the problems' x.sum(axis=0) over their own rows, in numpy's order
-        (``x``: the rows of the problems ``which``)."""
-        total = x[:, 0].copy()
-        for r in range(1, size):
-            total = np.where(valid[which, r, None], total + x[:, r], total)
-        return total
+
+def _groups(rows: np.ndarray) -> list[tuple[int, np.ndarray | slice]]:
+    """(m, the problems with m rows) for every m in ``rows``."""
+    if rows[0] == rows[-1] and np.all(rows == rows[0]):
+        return [(int(rows[0]), slice(None))]
+    return [(int(m), np.flatnonzero(rows == m)) for m in np.unique(rows)]
+
+
+def _dots(u: np.ndarray, v: np.ndarray) -> np.ndarray:
+    """(A,): u[a] . v[a] of (A, L) arrays, each as np.vdot / ndarray.dot gives it (numpy's
+    matmul of a row by a column is the same BLAS dot, problem by problem)."""
+    return np.matmul(u[:, None, :], v[:, :, None])[:, 0, 0]
+
+
+def _ik_batch(start: np.ndarray, rows: np.ndarray, fixed_sum: np.ndarray, n: np.ndarray,
+              want: np.ndarray, post: np.ndarray, w2: np.ndarray, b2s: np.ndarray,
+              scalar: np.ndarray, tolerance_m: float, max_iterations: int, alpha: float
+              ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:  # fmt: skip
+    """The damped least squares of :func:`ik_solve` on A problems laid out in arrays; returns
+    (x (A, M, 2), centroid error (A,), iterations (A,), converged (A,)).
+
+    start, post : (A, M, 2) x0 and the postural targets of problem a in rows [0, rows[a]), zero
+    below; fixed_sum : (A, 2) the sum of the fixed agents; n : (A,) all agents; want : (A, 2)
+    c_d; w2 : (A,) w^2; b2s : (A, M, 1) beta_j^2, zero below the rows; scalar : (A,) whether
+    the problem's beta is one number (D^-1's sum is then m / (w^2 + beta^2), else summed).
+
+    Every step runs over the problems still running at once. The zero rows stay zero (their
+    D^-1 is zero), so that the sums over each problem's agents are numpy's sums of its (m, 2)
+    array (along the rows, in order) with zeros added; the energies, whose comparison decides
+    the line search, are the same dot products as for one problem (BLAS dots of the problem's
+    own 2m numbers: the problems with the same m go together); each problem stops on its own
+    (converged, or ``max_iterations``).
+    """
+    count = len(rows)
+    groups = _groups(rows)
+    n_k = n.astype(float)[:, None]
+    a_k = 1.0 / (n * n)[:, None]
+    valid = (np.arange(start.shape[1])[None, :] < rows[:, None])[:, :, None]
+    invs = np.divide(1.0, w2[:, None, None] + b2s, out=np.zeros_like(b2s), where=valid)  # D^-1
+    inv_sum = np.empty(count)
+    for m, which in groups:
+        inv_sum[which] = invs[which, :m, 0].sum(axis=1)
+    denom_k = np.where(scalar, 1.0 + a_k[:, 0] * rows * invs[:, 0, 0],
+                       1.0 + a_k[:, 0] * inv_sum)[:, None]  # fmt: skip
 
     def energies(x: np.ndarray, which: np.ndarray) -> np.ndarray:
-        e_c = want[which] - (row_sum(x, which) + fixed_sum[which]) / n_k[which]
+        e_c = want[which] - (x.sum(axis=1) + fixed_sum[which]) / n_k[which]
         e_x = post[which] - x
         moved = x - start[which]
         weighted = b2s[which] * moved
-        out = np.empty(len(which))
-        for j, k in enumerate(which.tolist()):
-            m = rows[k]
-            out[j] = float(e_c[j] @ e_c[j] + w2_k[k] * np.vdot(e_x[j, :m], e_x[j, :m])
-                           + np.vdot(weighted[j, :m], moved[j, :m]))  # fmt: skip
+        out = _dots(e_c, e_c)
+        w2_w = w2[which]
+        for m, sub in _groups(rows[which]):
+            length = len(out) if isinstance(sub, slice) else len(sub)
+            shape = (length, 2 * m)
+            e_x_m = e_x[sub, :m].reshape(shape)
+            out[sub] += w2_w[sub] * _dots(e_x_m, e_x_m)
+            out[sub] += _dots(weighted[sub, :m].reshape(shape), moved[sub, :m].reshape(shape))
         return out
 
     x = start.copy()
@@ -299,31 +327,30 @@ def ik_solves(x0: Sequence[np.ndarray], fixed: Sequence[np.ndarray],
         live = np.flatnonzero(running)
         iterations[live] += 1
         x_l = x[live]
-        e_c = want[live] - (row_sum(x_l, live) + fixed_sum[live]) / n_k[live]
+        e_c = want[live] - (x_l.sum(axis=1) + fixed_sum[live]) / n_k[live]
         # J'e_c + w^2 e_x + beta^2 (x0 - x)
-        g = ((e_c / n_k[live])[:, None, :] + w2_k[live, None, None] * (post[live] - x_l)
+        g = ((e_c / n_k[live])[:, None, :] + w2[live, None, None] * (post[live] - x_l)
              + b2s[live] * (start[live] - x_l))  # fmt: skip
         dg = invs[live] * g
-        dx = dg - invs[live] * (a_k[live] * row_sum(dg, live) / denom_k[live])[:, None, :]
+        dx = dg - invs[live] * (a_k[live] * dg.sum(axis=1) / denom_k[live])[:, None, :]
         step = np.full(len(live), float(alpha))
-        trial, e_trial = x_l.copy(), e_now[live]
-        searching = np.ones(len(live), bool)
+        trial, e_trial = x_l + alpha * dx, e_now[live]
+        e_trial = energies(trial, live)
+        searching = ~(e_trial <= e_now[live]) & ~(step < 1e-6)
         while searching.any():
             now = np.flatnonzero(searching)
+            step[now] *= 0.5
             trial[now] = x_l[now] + step[now, None, None] * dx[now]
             e_trial[now] = energies(trial[now], live[now])
             done = (e_trial[now] <= e_now[live[now]]) | (step[now] < 1e-6)
-            step[now[~done]] *= 0.5
             searching[now[done]] = False
         moved = np.max(np.abs(trial - x_l), axis=(1, 2))
         x[live], e_now[live] = trial, e_trial
         stop = moved < tolerance_m
         converged[live[stop]] = True
         running[live[stop | (iterations[live] >= max_iterations)]] = False
-    e_c = want - (row_sum(x, every) + fixed_sum) / n_k
-    return [IkResult(x=x[k, : rows[k]].copy(), centroid_error_m=float(np.linalg.norm(e_c[k])),
-                     iterations=int(iterations[k]), converged=bool(converged[k]))
-            for k in range(count)]  # fmt: skip
+    e_c = want - (x.sum(axis=1) + fixed_sum) / n_k
+    return x, np.sqrt(_dots(e_c, e_c)), iterations, converged
 
 
 @dataclass(frozen=True)
