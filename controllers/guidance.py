@@ -259,16 +259,17 @@ def ik_solves(x0: Sequence[np.ndarray], fixed: Sequence[np.ndarray],
 
 
 def _groups(rows: np.ndarray) -> list[tuple[int, np.ndarray | slice]]:
-    """(m, the problems with m rows) for every m in ``rows``."""
-    if rows[0] == rows[-1] and np.all(rows == rows[0]):
-        return [(int(rows[0]), slice(None))]
+    """(m, the problems with m rows) for every m in ``rows`` (a slice when there is one m)."""
+    low, high = int(rows.min()), int(rows.max())
+    if low == high:
+        return [(low, slice(None))]
     return [(int(m), np.flatnonzero(rows == m)) for m in np.unique(rows)]
 
 
 def _dots(u: np.ndarray, v: np.ndarray) -> np.ndarray:
     """(A,): u[a] . v[a] of (A, L) arrays, each as np.vdot / ndarray.dot gives it (numpy's
-    matmul of a row by a column is the same BLAS dot, problem by problem)."""
-    return np.matmul(u[:, None, :], v[:, :, None])[:, 0, 0]
+    vecdot is the same BLAS dot, row by row)."""
+    return np.vecdot(u, v)
 
 
 def _ik_batch(start: np.ndarray, rows: np.ndarray, fixed_sum: np.ndarray, n: np.ndarray,
@@ -283,72 +284,97 @@ def _ik_batch(start: np.ndarray, rows: np.ndarray, fixed_sum: np.ndarray, n: np.
     c_d; w2 : (A,) w^2; b2s : (A, M, 1) beta_j^2, zero below the rows; scalar : (A,) whether
     the problem's beta is one number (D^-1's sum is then m / (w^2 + beta^2), else summed).
 
-    Every step runs over the problems still running at once. The zero rows stay zero (their
-    D^-1 is zero), so that the sums over each problem's agents are numpy's sums of its (m, 2)
-    array (along the rows, in order) with zeros added; the energies, whose comparison decides
-    the line search, are the same dot products as for one problem (BLAS dots of the problem's
-    own 2m numbers: the problems with the same m go together); each problem stops on its own
+    Every step runs over the problems still running at once, with ik_solve's arithmetic
+    operation for operation. The zero rows stay zero (their D^-1 is zero), so that the sums
+    over each problem's agents are numpy's sums of its (m, 2) array (along the rows, in order)
+    with zeros added; the energies, whose comparison decides the line search, are the same
+    dot products as for one problem (BLAS dots of the problem's own 2m numbers: the problems
+    with the same m go together). The residuals e_c, e_x and beta^2 (x0 - x) of an energy are
+    those of the gradient at the same x, and are kept for it. Each problem stops on its own
     (converged, or ``max_iterations``).
     """
-    count = len(rows)
-    groups = _groups(rows)
+    count, size = start.shape[:2]
     n_k = n.astype(float)[:, None]
-    a_k = 1.0 / (n * n)[:, None]
-    valid = (np.arange(start.shape[1])[None, :] < rows[:, None])[:, :, None]
-    invs = np.divide(1.0, w2[:, None, None] + b2s, out=np.zeros_like(b2s), where=valid)  # D^-1
-    inv_sum = np.empty(count)
-    for m, which in groups:
-        inv_sum[which] = invs[which, :m, 0].sum(axis=1)
-    denom_k = np.where(scalar, 1.0 + a_k[:, 0] * rows * invs[:, 0, 0],
-                       1.0 + a_k[:, 0] * inv_sum)[:, None]  # fmt: skip
+    a_k = (1.0 / (n * n))[:, None]
+    if rows.min() == size:
+        invs = 1.0 / (w2[:, None, None] + b2s)  # D^-1
+    else:
+        valid = (np.arange(size)[None, :] < rows[:, None])[:, :, None]
+        invs = np.divide(1.0, w2[:, None, None] + b2s, out=np.zeros_like(b2s), where=valid)
+    groups = _groups(rows)
+    if scalar.all():
+        denom = 1.0 + a_k * rows[:, None] * invs[:, 0]
+    else:
+        inv_sum = np.empty(count)
+        for m, which in groups:
+            inv_sum[which] = invs[which, :m, 0].sum(axis=1)
+        denom = np.where(scalar, 1.0 + a_k[:, 0] * rows * invs[:, 0, 0],
+                         1.0 + a_k[:, 0] * inv_sum)[:, None]  # fmt: skip
+    # the problems' constants, of the problems in ``live`` (gathered when it shrinks)
+    const = (rows, want, fixed_sum, n_k, post, start, b2s, w2, invs, a_k, denom)
 
-    def energies(x: np.ndarray, which: np.ndarray) -> np.ndarray:
-        e_c = want[which] - (x.sum(axis=1) + fixed_sum[which]) / n_k[which]
-        e_x = post[which] - x
-        moved = x - start[which]
-        weighted = b2s[which] * moved
-        out = _dots(e_c, e_c)
-        w2_w = w2[which]
-        for m, sub in _groups(rows[which]):
-            length = len(out) if isinstance(sub, slice) else len(sub)
-            shape = (length, 2 * m)
+    def evaluate(x: np.ndarray, c: tuple, groups: list, first: bool = False) -> tuple:
+        """E(x) of the problems c, with the residuals e_c, e_x and beta^2 (x0 - x) (zero at
+        x0: ``first``)."""
+        _, want, fixed, n_, post, start, b2, w2, *_ = c
+        e_c = want - (x.sum(axis=1) + fixed) / n_
+        e_x = post - x
+        energy = _dots(e_c, e_c)
+        if first:
+            back = pulled = np.zeros_like(x)  # its dot product is zero too
+        else:
+            back = start - x
+            pulled = b2 * back
+        k = len(energy)
+        for m, sub in groups:
+            shape = (k if isinstance(sub, slice) else len(sub), 2 * m)
             e_x_m = e_x[sub, :m].reshape(shape)
-            out[sub] += w2_w[sub] * _dots(e_x_m, e_x_m)
-            out[sub] += _dots(weighted[sub, :m].reshape(shape), moved[sub, :m].reshape(shape))
-        return out
+            energy[sub] += w2[sub] * _dots(e_x_m, e_x_m)
+            if not first:  # the dot of (x - x0) with beta^2 (x - x0), signs and all
+                energy[sub] += _dots(pulled[sub, :m].reshape(shape), back[sub, :m].reshape(shape))
+        return energy, e_c, e_x, pulled
 
     x = start.copy()
-    every = np.arange(count)
-    e_now = energies(x, every)
+    e_now, e_c, e_x, pulled = evaluate(x, const, groups, first=True)
     iterations = np.zeros(count, int)
     converged = np.zeros(count, bool)
-    running = np.ones(count, bool)
-    while running.any():  # over the problems still running only
-        live = np.flatnonzero(running)
+    live, c, x_l = np.arange(count), const, x
+    while True:
         iterations[live] += 1
-        x_l = x[live]
-        e_c = want[live] - (x_l.sum(axis=1) + fixed_sum[live]) / n_k[live]
+        rows_l, _, _, n_l, _, _, _, w2_l, invs_l, a_l, denom_l = c
         # J'e_c + w^2 e_x + beta^2 (x0 - x)
-        g = ((e_c / n_k[live])[:, None, :] + w2[live, None, None] * (post[live] - x_l)
-             + b2s[live] * (start[live] - x_l))  # fmt: skip
-        dg = invs[live] * g
-        dx = dg - invs[live] * (a_k[live] * dg.sum(axis=1) / denom_k[live])[:, None, :]
-        step = np.full(len(live), float(alpha))
-        trial, e_trial = x_l + alpha * dx, e_now[live]
-        e_trial = energies(trial, live)
-        searching = ~(e_trial <= e_now[live]) & ~(step < 1e-6)
-        while searching.any():
-            now = np.flatnonzero(searching)
-            step[now] *= 0.5
-            trial[now] = x_l[now] + step[now, None, None] * dx[now]
-            e_trial[now] = energies(trial[now], live[now])
-            done = (e_trial[now] <= e_now[live[now]]) | (step[now] < 1e-6)
-            searching[now[done]] = False
-        moved = np.max(np.abs(trial - x_l), axis=(1, 2))
-        x[live], e_now[live] = trial, e_trial
+        g = (e_c / n_l)[:, None, :] + w2_l[:, None, None] * e_x + pulled
+        dg = invs_l * g
+        dx = dg - invs_l * (a_l * dg.sum(axis=1) / denom_l)[:, None, :]
+        trial = x_l + float(alpha) * dx
+        e_trial, e_c, e_x, pulled = evaluate(trial, c, groups)
+        searching = ~(e_trial <= e_now)
+        if alpha >= 1e-6 and searching.any():  # backtracking: halve while the energy grows
+            step = np.full(len(live), float(alpha))
+            while searching.any():
+                now = np.flatnonzero(searching)
+                step[now] *= 0.5
+                trial[now] = x_l[now] + step[now, None, None] * dx[now]
+                c_now = tuple(v[now] for v in c)
+                e_trial[now], e_c[now], e_x[now], pulled[now] = evaluate(
+                    trial[now], c_now, _groups(rows_l[now]))  # fmt: skip
+                done = (e_trial[now] <= e_now[now]) | (step[now] < 1e-6)
+                searching[now[done]] = False
+        moved = np.abs(trial - x_l).max(axis=(1, 2))
+        x[live] = trial
         stop = moved < tolerance_m
         converged[live[stop]] = True
-        running[live[stop | (iterations[live] >= max_iterations)]] = False
+        going = ~stop & (iterations[live] < max_iterations)
+        if going.all():
+            x_l, e_now = trial, e_trial
+            continue
+        if not going.any():
+            break
+        keep = np.flatnonzero(going)
+        live, c = live[keep], tuple(v[keep] for v in c)
+        groups = _groups(c[0])
+        x_l, e_now = trial[keep], e_trial[keep]
+        e_c, e_x, pulled = e_c[keep], e_x[keep], pulled[keep]
     e_c = want - (x.sum(axis=1) + fixed_sum) / n_k
     return x, np.sqrt(_dots(e_c, e_c)), iterations, converged
 
@@ -486,6 +512,57 @@ class Guidance:
         assert self._landed_xy is not None
         self._landed_xy[down] = mean[down][:, :2]
 
+    def _inverse_kinematics(self, t_s: float, ids: np.ndarray, mean: np.ndarray, xy: np.ndarray,
+                            seen_count: np.ndarray, movable: np.ndarray, movable_count: np.ndarray,
+                            off: np.ndarray, c_d: np.ndarray, target: np.ndarray
+                            ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:  # fmt: skip
+        """The IK of the guided agents ``ids`` (rows of xy, movable, ...; ``off`` = c - target):
+        their goals (own new positions), postural weights, iterations and centroid errors.
+
+        Agent i's problem is :func:`ik_solve`'s with x0 its movable columns in order and the
+        seen landed ones fixed, laid out as :func:`ik_solves` lays it out (rows [0, m), zeros
+        below) and solved by :func:`_ik_batch`.
+        """
+        cfg = self.cfg
+        count = len(ids)
+        if not np.all(movable[np.arange(count), ids]):
+            raise ValueError("an agent guided by the IK must know itself")
+        # the movable columns first, in order (a stable sort of "not movable")
+        order = np.argsort(~movable, axis=1, kind="stable")[:, : int(movable_count.max())]
+        valid = np.arange(order.shape[1])[None, :] < movable_count[:, None]
+        start = np.take_along_axis(xy, order[:, :, None], axis=1)
+        start[~valid] = 0.0
+        fixed_sum = np.where(movable[:, :, None], 0.0, xy).sum(axis=1)  # xy is 0 where not seen
+        if cfg.postural_target == "target":
+            post = np.where(valid[:, :, None], target, 0.0)
+        else:
+            post = np.where(valid[:, :, None], c_d[:, None, :], 0.0)
+        distance = np.sqrt(_dots(off, off)).tolist()  # what np.linalg.norm(c - target) gives
+        opened = [t_s - self._opened_s[i] for i in ids.tolist()]
+        w = np.array([postural_weight(cfg.postural_schedule, cfg.postural_weight, d,
+                                      cfg.postural_distance_m, since, cfg.postural_rate_per_s)
+                      for d, since in zip(distance, opened, strict=True)])  # fmt: skip
+        b2s = np.zeros((count, order.shape[1], 1))
+        if cfg.ik_share == "time-to-ground":
+            # each agent's share of the correction in proportion to its time left; the mean
+            # time left summed as numpy sums each agent's own (m,) array (same m together)
+            z = np.maximum(mean[ids[:, None], order, 2], 0.0)
+            t_left = np.maximum(z / cfg.model.sink_open_mps, cfg.dt)
+            for m, which in _groups(movable_count):
+                t_m = t_left[which, :m]
+                beta = cfg.damping * np.sqrt(t_m.sum(axis=1)[:, None] / m / t_m)
+                b2s[which, :m, 0] = beta * beta
+            scalar = np.zeros(count, bool)
+        else:
+            b2s[valid] = float(cfg.damping) ** 2
+            scalar = np.ones(count, bool)
+        x, error, iterations, _ = _ik_batch(
+            start, movable_count, fixed_sum, seen_count, c_d, post, w * w, b2s, scalar,
+            cfg.ik_tolerance_m, cfg.ik_max_iterations, 1.0,
+        )  # fmt: skip
+        me = np.cumsum(movable, axis=1)[np.arange(count), ids] - 1  # own row in the problem
+        return x[np.arange(count), me], w, iterations, error
+
     def step(self, t_s: float, inputs: GuidanceInputs) -> GuidanceOutput:
         """Goals for the next step, at time ``t_s`` (the inputs: :class:`controllers.signals.
         GuidanceInputs`).
@@ -513,65 +590,69 @@ class Guidance:
         iterations = np.zeros(n, int)
         shares = np.ones(n)
         guided = np.asarray(phase) == 2
-        sink = np.broadcast_to(
-            cfg.model.sink_open_mps if sink_mps is None else np.asarray(sink_mps, float), (n,)
-        )
-        # the goal stays clear of the landed canopies by the wind's push too, so that an agent
-        # holding its goal is not parked on the avoidance's keep-out boundary
-        clearance = cfg.landed_clearance_m + cfg.landed_push_m
-        clear = cfg.landed_clearance_m > 0
-        #: the IK problems: (agent, x0, fixed, c_d, postural, w, beta, its row, landed spots)
-        problems: list[tuple] = []
-        for i in np.flatnonzero(guided):
-            self._opened_s.setdefault(int(i), t_s)
-            seen = np.flatnonzero(known[i] | self._landed[i])
-            xy = np.where(known[i, seen, None], mean[i, seen, :2], self._landed_xy[i, seen])
-            landed = self._landed[i, seen]
-            c = xy.sum(axis=0) / len(xy)
-            centroid[i] = c
-            if cfg.horizon == "to-ground":
-                rate = max(float(sink[i]), 1e-3)
-                horizon[i] = max(1, math.ceil(max(own[i, 2], 0.0) / (rate * cfg.dt) - 1e-9))
-            movable = ~landed
-            movable[seen == i] = True
-            share = 1.0 if cfg.mode == "direct" else int(movable.sum()) / len(seen)
-            shares[i] = share
-            K = self.gain(int(horizon[i]), share)
-            gain[i] = K[0, 0]
-            u[i] = -K @ (c - target)
-            c_d = c + cfg.dt * share * u[i]
-            desired[i] = c_d
-            if cfg.mode == "direct":
-                goals[i] = target
-            elif cfg.mode == "same":
-                goals[i] = own[i, :2] + cfg.dt * u[i]
+        ids = np.flatnonzero(guided)
+        count = len(ids)
+        if not count:
+            return GuidanceOutput(mode=cfg.mode, goals=goals, centroid=centroid,
+                                  desired_centroid=desired, input=u, gain=gain,
+                                  horizon_steps=horizon, weight=weight, iterations=iterations,
+                                  ik_error_m=ik_err, guided=guided, share=shares)  # fmt: skip
+        for i in ids.tolist():
+            self._opened_s.setdefault(i, t_s)
+        # every guided agent's row of the swarm, over all N columns: who it has seen (known, or
+        # seen land), where (xy; zero where not seen), who is landed and who moves
+        landed = self._landed[ids]
+        seen = known[ids] | landed
+        xy = np.where(known[ids, :, None], mean[ids, :, :2], self._landed_xy[ids])
+        xy[~seen] = 0.0
+        movable = seen & ~landed  # an agent is never landed in its own row
+        seen_count, movable_count = seen.sum(axis=1), movable.sum(axis=1)
+        c = xy.sum(axis=1) / seen_count[:, None]  # numpy's row order, zeros added
+        centroid[ids] = c
+        if cfg.horizon == "to-ground":
+            sink = np.broadcast_to(
+                cfg.model.sink_open_mps if sink_mps is None else np.asarray(sink_mps, float), (n,)
+            )[ids]  # fmt: skip
+            rate = np.maximum(sink, 1e-3)
+            steps = np.ceil(np.maximum(own[ids, 2], 0.0) / (rate * cfg.dt) - 1e-9)
+            if not np.all(np.isfinite(steps)):
+                raise ValueError("the time to the ground must be finite")
+            horizon[ids] = np.maximum(steps, 1.0).astype(int)
+        share = np.ones(count) if cfg.mode == "direct" else movable_count / seen_count
+        shares[ids] = share
+        K = np.empty((count, 2, 2))
+        for value in np.unique(share):  # the gains per share, all steps to go at once
+            rows = share == value
+            if cfg.horizon == "infinite":
+                K[rows] = self.gain(0, float(value))
             else:
-                x0, fixed = xy[movable], xy[~movable]
-                post = target if cfg.postural_target == "target" else c_d
-                w = postural_weight(
-                    cfg.postural_schedule, cfg.postural_weight, float(np.linalg.norm(c - target)),
-                    cfg.postural_distance_m, t_s - self._opened_s[int(i)], cfg.postural_rate_per_s,
-                )  # fmt: skip
-                beta = cfg.damping
-                if cfg.ik_share == "time-to-ground":
-                    # each agent's share of the correction in proportion to its time left
-                    z = np.maximum(mean[i, seen[movable], 2], 0.0)
-                    t_left = np.maximum(z / cfg.model.sink_open_mps, cfg.dt)
-                    beta = cfg.damping * np.sqrt(t_left.sum() / len(t_left) / t_left)
-                problems.append((int(i), x0, fixed, c_d, post, w, beta,
-                                 int(np.flatnonzero(seen[movable] == i)[0]),
-                                 xy[landed] if clear and landed.any() else None))  # fmt: skip
-                continue
-            if clear and landed.any():
-                goals[i] = keep_clear(goals[i], own[i, :2], xy[landed], clearance)
-        if problems:  # the inverse kinematics of every agent at once
-            columns = [list(column) for column in zip(*problems, strict=True)]
-            results = ik_solves(*columns[1:7], cfg.ik_tolerance_m, cfg.ik_max_iterations)
-            for (i, _, _, _, _, w, _, me, spots), res in zip(problems, results, strict=True):
-                goals[i] = res.x[me]
-                weight[i], iterations[i], ik_err[i] = w, res.iterations, res.centroid_error_m
-                if spots is not None:
-                    goals[i] = keep_clear(goals[i], own[i, :2], spots, clearance)
+                togo = horizon[ids[rows]]
+                self.gain(int(togo.max()), float(value))  # computes the table far enough
+                K[rows] = self._gains[round(float(value), 12)][togo - 1]
+        gain[ids] = K[:, 0, 0]
+        off = c - target
+        u_c = np.matmul(-K, off[:, :, None])[:, :, 0]  # what -K @ (c - target) gives
+        u[ids] = u_c
+        c_d = c + (cfg.dt * share)[:, None] * u_c
+        desired[ids] = c_d
+        if cfg.mode == "direct":
+            goals[ids] = target
+        elif cfg.mode == "same":
+            goals[ids] = own[ids, :2] + cfg.dt * u_c
+        else:
+            goals[ids], weight[ids], iterations[ids], ik_err[ids] = self._inverse_kinematics(
+                t_s, ids, mean, xy, seen_count, movable, movable_count, off, c_d, target
+            )  # fmt: skip
+        if cfg.landed_clearance_m > 0:
+            # the goal stays clear of the landed canopies by the wind's push too, so that an
+            # agent holding its goal is not parked on the avoidance's keep-out boundary
+            clearance = cfg.landed_clearance_m + cfg.landed_push_m
+            d = goals[ids, None, :] - xy
+            r2 = np.where(landed, d[:, :, 0] * d[:, :, 0] + d[:, :, 1] * d[:, :, 1], np.inf)
+            # keep_clear returns the goal unchanged when it is in no disc
+            for k in np.flatnonzero(r2.min(axis=1) < clearance * clearance).tolist():
+                i = int(ids[k])
+                goals[i] = keep_clear(goals[i], own[i, :2], xy[k, landed[k]], clearance)
         return GuidanceOutput(mode=cfg.mode, goals=goals, centroid=centroid,
                               desired_centroid=desired, input=u, gain=gain,
                               horizon_steps=horizon, weight=weight, iterations=iterations,
