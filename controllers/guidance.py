@@ -136,15 +136,54 @@ def finite_horizon_gains(dt: float, S: np.ndarray, R: np.ndarray, steps: int,
     if steps < 1:
         raise ValueError("steps must be >= 1")
     S, R = weight_matrix(S, "S", definite=False), weight_matrix(R, "R")
-    A, B = np.eye(2), dt * np.eye(2)
     P = S if terminal is None else weight_matrix(terminal, "terminal", definite=False)
+    return _riccati(dt, S, R, P, steps)[0]
+
+
+def _bits(a: np.ndarray) -> np.ndarray:
+    return np.ascontiguousarray(a).view(np.int64)
+
+
+def _riccati(dt: float, S: np.ndarray, R: np.ndarray, P: np.ndarray, steps: int
+             ) -> tuple[np.ndarray, np.ndarray]:  # fmt: skip
+    """``steps`` steps of the backward recursion from P (S, R validated): the gains K (steps,
+    2, 2) and the P after the last, K_r = (R + B'P_{r-1}B)^-1 B'P_{r-1}A, P_r = S +
+    A'P_{r-1}(A - B K_r), symmetrized.
+
+    Each step is the same numpy operations (the 2x2 products and LAPACK's solve) as one step
+    alone. When S, R and P are diagonal (the weights multiples of I), the P of every step are
+    first predicted with scalar arithmetic, then every step is done on its predicted P at once
+    (the numpy operations over the stack); the prediction is kept where each step's P is its
+    predecessor's to the bit (so that the steps are the sequential ones), and the recursion
+    goes on one step at a time from the first step that is not.
+    """
+    A, B = np.eye(2), dt * np.eye(2)
     out = np.empty((steps, 2, 2))
-    for r in range(steps):
+    done = 0
+    if steps > 1 and not any(m[0, 1] or m[1, 0] for m in (S, R, P)):
+        (s0, s1), (r0, r1), (p0, p1) = (np.diag(m).tolist() for m in (S, R, P))
+        diag = []
+        for _ in range(steps):  # the 2x2 steps of diagonal matrices, entry by entry
+            diag.append((p0, p1))
+            h0, h1 = dt * p0, dt * p1
+            k0, k1 = h0 * (1.0 / (r0 + h0 * dt)), h1 * (1.0 / (r1 + h1 * dt))
+            p0, p1 = s0 + p0 * (1.0 - dt * k0), s1 + p1 * (1.0 - dt * k1)
+        predicted = np.zeros((steps, 2, 2))
+        predicted[:, [0, 1], [0, 1]] = diag
+        predicted[0] = P
+        K = np.linalg.solve(R + B.T @ predicted @ B, B.T @ predicted @ A)
+        after = S + A.T @ predicted @ (A - B @ K)
+        after = 0.5 * (after + after.swapaxes(1, 2))
+        wrong = np.flatnonzero(np.any(_bits(after[:-1]) != _bits(predicted[1:]), axis=(1, 2)))
+        done = steps if not len(wrong) else int(wrong[0]) + 1
+        out[:done] = K[:done]
+        P = after[done - 1]
+    for r in range(done, steps):
         K = np.linalg.solve(R + B.T @ P @ B, B.T @ P @ A)
         P = S + A.T @ P @ (A - B @ K)
         P = 0.5 * (P + P.T)
         out[r] = K
-    return out
+    return out, P
 
 
 def postural_weight(schedule: str, w_max: float, distance_m: float, scale_m: float,
@@ -482,6 +521,8 @@ class Guidance:
     _landed: np.ndarray | None = None
     _gains: dict[float, np.ndarray] = field(default_factory=dict)
     _K_inf: dict[float, np.ndarray] = field(default_factory=dict)
+    #: the Riccati P after the last gain of each table in _gains
+    _last_P: dict[float, np.ndarray] = field(default_factory=dict)
 
     def gain(self, steps_to_go: int, share: float = 1.0) -> np.ndarray:
         """The gain with ``steps_to_go`` inputs left (0 or "infinite" horizon: steady state) for
@@ -494,8 +535,13 @@ class Guidance:
             return self._K_inf[key]
         gains = self._gains.get(key)
         if gains is None or len(gains) < steps_to_go:
-            size = max(steps_to_go, 2 * (0 if gains is None else len(gains)), 64)
-            gains = self._gains[key] = finite_horizon_gains(cfg.dt * share, cfg.S, cfg.R, size)
+            # the table grows (doubling) by going on with the recursion from its last P
+            have = 0 if gains is None else len(gains)
+            size = max(steps_to_go, 2 * have, 64)
+            last = self._last_P.get(key)
+            last = cfg.S if last is None else last
+            more, self._last_P[key] = _riccati(cfg.dt * share, cfg.S, cfg.R, last, size - have)
+            gains = self._gains[key] = more if gains is None else np.concatenate([gains, more])
         return gains[steps_to_go - 1]
 
     def _remember_landed(self, mean: np.ndarray, known: np.ndarray, cov: np.ndarray | None
