@@ -256,8 +256,8 @@ def ik_solves(x0: Sequence[np.ndarray], fixed: Sequence[np.ndarray],
               w: Sequence[float], beta: Sequence[float | np.ndarray], tolerance_m: float = 1e-6,
               max_iterations: int = 50, alpha: float = 1.0) -> list[IkResult]:  # fmt: skip
     """:func:`ik_solve` of A problems at once (item a of every sequence is problem a's), each
-    result as ik_solve gives it, to the bit: the problems are laid out in zero-padded arrays
-    and solved by :func:`_ik_batch`.
+    result as ik_solve gives it, to the bit: the problems are laid out in zero-padded arrays,
+    in the order of their numbers of movable agents, and solved by :func:`_ik_batch`.
     """
     count = len(x0)
     if not count:
@@ -268,41 +268,44 @@ def ik_solves(x0: Sequence[np.ndarray], fixed: Sequence[np.ndarray],
     if not np.all(rows > 0):
         raise ValueError("no movable agent")
     size = int(rows.max())
+    order = np.argsort(rows, kind="stable")  # problem order[j] is row j of the arrays
     start, post = np.zeros((count, size, 2)), np.zeros((count, size, 2))
     b2s = np.zeros((count, size, 1))
     scalar = np.zeros(count, bool)
-    for k in range(count):
+    for j, k in enumerate(order.tolist()):
         m = rows[k]
         beta_k = np.asarray(beta[k], float)
         if beta_k.ndim and beta_k.shape != (m,):
             raise ValueError(f"beta must be a number or have shape ({m},), not {beta_k.shape}")
         if not np.all(beta_k > 0):
             raise ValueError("beta must be > 0")
-        start[k, :m] = x0_k[k]
-        post[k, :m] = np.asarray(postural[k], float)
+        start[j, :m] = x0_k[k]
+        post[j, :m] = np.asarray(postural[k], float)
         if beta_k.ndim:
-            b2s[k, :m, 0] = beta_k * beta_k
+            b2s[j, :m, 0] = beta_k * beta_k
         else:
-            b2s[k, :m] = float(beta_k) ** 2
-            scalar[k] = True
-    n = np.array([m + len(f) for m, f in zip(rows.tolist(), fixed_k, strict=True)])
-    w_k = np.array([float(v) for v in w])
-    x, error, iterations, converged = _ik_batch(
-        start, rows, np.array([f.sum(axis=0) for f in fixed_k]),
-        n, np.array([np.asarray(d, float) for d in desired]), post, w_k * w_k, b2s, scalar,
-        tolerance_m, max_iterations, alpha,
-    )  # fmt: skip
-    return [IkResult(x=x[k, : rows[k]].copy(), centroid_error_m=float(error[k]),
-                     iterations=int(iterations[k]), converged=bool(converged[k]))
-            for k in range(count)]  # fmt: skip
+            b2s[j, :m] = float(beta_k) ** 2
+            scalar[j] = True
+    n = np.array([m + len(f) for m, f in zip(rows.tolist(), fixed_k, strict=True)])[order]
+    w_k = np.array([float(v) for v in w])[order]
+    fixed_sum = np.array([f.sum(axis=0) for f in fixed_k])[order]
+    want = np.array([np.asarray(d, float) for d in desired])[order]
+    x, error, iterations, converged = _ik_batch(start, rows[order], fixed_sum, n, want, post,
+                                                w_k * w_k, b2s, scalar, tolerance_m,
+                                                max_iterations, alpha)  # fmt: skip
+    out: list[IkResult] = [None] * count  # type: ignore[list-item]
+    for j, k in enumerate(order.tolist()):
+        out[k] = IkResult(x=x[j, : rows[k]].copy(), centroid_error_m=float(error[j]),
+                          iterations=int(iterations[j]), converged=bool(converged[j]))  # fmt: skip
+    return out
 
 
-def _groups(rows: np.ndarray) -> list[tuple[int, np.ndarray | slice]]:
-    """(m, the problems with m rows) for every m in ``rows`` (a slice when there is one m)."""
-    low, high = int(rows.min()), int(rows.max())
-    if low == high:
-        return [(low, slice(None))]
-    return [(int(m), np.flatnonzero(rows == m)) for m in np.unique(rows)]
+def _groups(rows: np.ndarray) -> list[tuple[int, slice]]:
+    """(m, the problems with m rows) for every m in ``rows``, sorted: runs of the same m."""
+    if rows[0] == rows[-1]:
+        return [(int(rows[0]), slice(0, len(rows)))]
+    edges = [0, *(np.flatnonzero(rows[1:] != rows[:-1]) + 1).tolist(), len(rows)]
+    return [(int(rows[a]), slice(a, b)) for a, b in zip(edges[:-1], edges[1:], strict=False)]
 
 
 def _dots(u: np.ndarray, v: np.ndarray) -> np.ndarray:
@@ -318,6 +321,7 @@ def _ik_batch(start: np.ndarray, rows: np.ndarray, fixed_sum: np.ndarray, n: np.
     """The damped least squares of :func:`ik_solve` on A problems laid out in arrays; returns
     (x (A, M, 2), centroid error (A,), iterations (A,), converged (A,)).
 
+    The problems come in the order of their m (``rows``, non-decreasing).
     start, post : (A, M, 2) x0 and the postural targets of problem a in rows [0, rows[a]), zero
     below; fixed_sum : (A, 2) the sum of the fixed agents; n : (A,) all agents; want : (A, 2)
     c_d; w2 : (A,) w^2; b2s : (A, M, 1) beta_j^2, zero below the rows; scalar : (A,) whether
@@ -345,7 +349,7 @@ def _ik_batch(start: np.ndarray, rows: np.ndarray, fixed_sum: np.ndarray, n: np.
         denom = 1.0 + a_k * rows[:, None] * invs[:, 0]
     else:
         inv_sum = np.empty(count)
-        for m, which in groups:
+        for m, which in groups:  # as numpy sums one problem's (m, 1) array
             inv_sum[which] = invs[which, :m, 0].sum(axis=1)
         denom = np.where(scalar, 1.0 + a_k[:, 0] * rows * invs[:, 0, 0],
                          1.0 + a_k[:, 0] * inv_sum)[:, None]  # fmt: skip
@@ -364,9 +368,8 @@ def _ik_batch(start: np.ndarray, rows: np.ndarray, fixed_sum: np.ndarray, n: np.
         else:
             back = start - x
             pulled = b2 * back
-        k = len(energy)
         for m, sub in groups:
-            shape = (k if isinstance(sub, slice) else len(sub), 2 * m)
+            shape = (sub.stop - sub.start, 2 * m)
             e_x_m = e_x[sub, :m].reshape(shape)
             energy[sub] += w2[sub] * _dots(e_x_m, e_x_m)
             if not first:  # the dot of (x - x0) with beta^2 (x - x0), signs and all
@@ -567,47 +570,62 @@ class Guidance:
 
         Agent i's problem is :func:`ik_solve`'s with x0 its movable columns in order and the
         seen landed ones fixed, laid out as :func:`ik_solves` lays it out (rows [0, m), zeros
-        below) and solved by :func:`_ik_batch`.
+        below; the problems in the order of their m) and solved by :func:`_ik_batch`.
         """
         cfg = self.cfg
         count = len(ids)
-        if not np.all(movable[np.arange(count), ids]):
+        order = np.argsort(movable_count, kind="stable")  # problem j is agent ids[order[j]]
+        agent, rows = ids[order], movable_count[order]
+        size = int(rows[-1])
+        # the movable columns of every problem, in order: (problem, column) row-major
+        r, col = np.nonzero(movable[order])
+        pos = np.arange(len(r)) - (np.cumsum(rows) - rows)[r]  # the row in its problem
+        mine = col == agent[r]
+        if int(mine.sum()) != count:
             raise ValueError("an agent guided by the IK must know itself")
-        # the movable columns first, in order (a stable sort of "not movable")
-        order = np.argsort(~movable, axis=1, kind="stable")[:, : int(movable_count.max())]
-        valid = np.arange(order.shape[1])[None, :] < movable_count[:, None]
-        start = np.take_along_axis(xy, order[:, :, None], axis=1)
-        start[~valid] = 0.0
-        fixed_sum = np.where(movable[:, :, None], 0.0, xy).sum(axis=1)  # xy is 0 where not seen
-        if cfg.postural_target == "target":
-            post = np.where(valid[:, :, None], target, 0.0)
+        me = np.empty(count, int)
+        me[r[mine]] = pos[mine]
+        xy_o = xy[order]
+        start = np.zeros((count, size, 2))
+        start[r, pos] = xy_o[r, col]
+        if movable_count.sum() == seen_count.sum():  # no landed agent: nothing fixed
+            fixed_sum = np.zeros((count, 2))
         else:
-            post = np.where(valid[:, :, None], c_d[:, None, :], 0.0)
-        distance = np.sqrt(_dots(off, off)).tolist()  # what np.linalg.norm(c - target) gives
-        opened = [t_s - self._opened_s[i] for i in ids.tolist()]
-        w = np.array([postural_weight(cfg.postural_schedule, cfg.postural_weight, d,
-                                      cfg.postural_distance_m, since, cfg.postural_rate_per_s)
-                      for d, since in zip(distance, opened, strict=True)])  # fmt: skip
-        b2s = np.zeros((count, order.shape[1], 1))
+            fixed_sum = np.where(movable[order, :, None], 0.0, xy_o).sum(axis=1)  # 0: not seen
+        post = np.zeros((count, size, 2))
+        post[r, pos] = target if cfg.postural_target == "target" else c_d[order][r]
+        distance = np.sqrt(_dots(off, off))[order]  # what np.linalg.norm(c - target) gives
+        if cfg.postural_schedule == "distance":
+            w = cfg.postural_weight * np.array(
+                [math.exp(v) for v in (-np.maximum(distance, 0.0) / cfg.postural_distance_m
+                                       ).tolist()])  # fmt: skip
+        else:
+            w = np.array([postural_weight(cfg.postural_schedule, cfg.postural_weight, d,
+                                          cfg.postural_distance_m, t_s - self._opened_s[i],
+                                          cfg.postural_rate_per_s)
+                          for d, i in zip(distance.tolist(), agent.tolist(), strict=True)])
+        b2s = np.zeros((count, size, 1))
         if cfg.ik_share == "time-to-ground":
             # each agent's share of the correction in proportion to its time left; the mean
             # time left summed as numpy sums each agent's own (m,) array (same m together)
-            z = np.maximum(mean[ids[:, None], order, 2], 0.0)
-            t_left = np.maximum(z / cfg.model.sink_open_mps, cfg.dt)
-            for m, which in _groups(movable_count):
+            t_left = np.zeros((count, size))
+            z = np.maximum(mean[agent[r], col, 2], 0.0)
+            t_left[r, pos] = np.maximum(z / cfg.model.sink_open_mps, cfg.dt)
+            for m, which in _groups(rows):
                 t_m = t_left[which, :m]
                 beta = cfg.damping * np.sqrt(t_m.sum(axis=1)[:, None] / m / t_m)
                 b2s[which, :m, 0] = beta * beta
             scalar = np.zeros(count, bool)
         else:
-            b2s[valid] = float(cfg.damping) ** 2
+            b2s[r, pos] = float(cfg.damping) ** 2
             scalar = np.ones(count, bool)
         x, error, iterations, _ = _ik_batch(
-            start, movable_count, fixed_sum, seen_count, c_d, post, w * w, b2s, scalar,
+            start, rows, fixed_sum, seen_count[order], c_d[order], post, w * w, b2s, scalar,
             cfg.ik_tolerance_m, cfg.ik_max_iterations, 1.0,
         )  # fmt: skip
-        me = np.cumsum(movable, axis=1)[np.arange(count), ids] - 1  # own row in the problem
-        return x[np.arange(count), me], w, iterations, error
+        back = np.empty(count, int)
+        back[order] = np.arange(count)  # problem of each agent
+        return x[back, me[back]], w[back], iterations[back], error[back]
 
     def step(self, t_s: float, inputs: GuidanceInputs) -> GuidanceOutput:
         """Goals for the next step, at time ``t_s`` (the inputs: :class:`controllers.signals.
@@ -638,67 +656,65 @@ class Guidance:
         guided = np.asarray(phase) == 2
         ids = np.flatnonzero(guided)
         count = len(ids)
-        if not count:
-            return GuidanceOutput(mode=cfg.mode, goals=goals, centroid=centroid,
-                                  desired_centroid=desired, input=u, gain=gain,
-                                  horizon_steps=horizon, weight=weight, iterations=iterations,
-                                  ik_error_m=ik_err, guided=guided, share=shares)  # fmt: skip
-        for i in ids.tolist():
-            self._opened_s.setdefault(i, t_s)
-        # every guided agent's row of the swarm, over all N columns: who it has seen (known, or
-        # seen land), where (xy; zero where not seen), who is landed and who moves
-        landed = self._landed[ids]
-        seen = known[ids] | landed
-        xy = np.where(known[ids, :, None], mean[ids, :, :2], self._landed_xy[ids])
-        xy[~seen] = 0.0
-        movable = seen & ~landed  # an agent is never landed in its own row
-        seen_count, movable_count = seen.sum(axis=1), movable.sum(axis=1)
-        c = xy.sum(axis=1) / seen_count[:, None]  # numpy's row order, zeros added
-        centroid[ids] = c
-        if cfg.horizon == "to-ground":
-            sink = np.broadcast_to(
-                cfg.model.sink_open_mps if sink_mps is None else np.asarray(sink_mps, float), (n,)
-            )[ids]  # fmt: skip
-            rate = np.maximum(sink, 1e-3)
-            steps = np.ceil(np.maximum(own[ids, 2], 0.0) / (rate * cfg.dt) - 1e-9)
-            if not np.all(np.isfinite(steps)):
-                raise ValueError("the time to the ground must be finite")
-            horizon[ids] = np.maximum(steps, 1.0).astype(int)
-        share = np.ones(count) if cfg.mode == "direct" else movable_count / seen_count
-        shares[ids] = share
-        K = np.empty((count, 2, 2))
-        for value in np.unique(share):  # the gains per share, all steps to go at once
-            rows = share == value
-            if cfg.horizon == "infinite":
-                K[rows] = self.gain(0, float(value))
+        if count:
+            for i in ids.tolist():
+                self._opened_s.setdefault(i, t_s)
+            # every guided agent's row of the swarm, over all N columns: who it has seen
+            # (known, or seen land), where (xy; zero where not seen: the landed memory is zero
+            # where nothing landed), who is landed and who moves
+            sel = slice(None) if count == n else ids
+            landed = self._landed[sel]
+            seen = known[sel] | landed
+            xy = np.where(known[sel, :, None], mean[sel, :, :2], self._landed_xy[sel])
+            movable = seen & ~landed  # an agent is never landed in its own row
+            seen_count, movable_count = seen.sum(axis=1), movable.sum(axis=1)
+            c = xy.sum(axis=1) / seen_count[:, None]  # numpy's row order, zeros added
+            centroid[sel] = c
+            if cfg.horizon == "to-ground":
+                sink = cfg.model.sink_open_mps if sink_mps is None else np.asarray(sink_mps, float)
+                if np.ndim(sink):
+                    sink = np.broadcast_to(sink, (n,))[sel]
+                rate = np.maximum(sink, 1e-3)
+                steps = np.ceil(np.maximum(own[sel, 2], 0.0) / (rate * cfg.dt) - 1e-9)
+                if not np.all(np.isfinite(steps)):
+                    raise ValueError("the time to the ground must be finite")
+                horizon[sel] = np.maximum(steps, 1.0)
+            share = np.ones(count) if cfg.mode == "direct" else movable_count / seen_count
+            shares[sel] = share
+            K = np.empty((count, 2, 2))
+            values = [float(share[0])] if share.min() == share.max() else np.unique(share).tolist()
+            for value in values:  # the gains per share, all steps to go at once
+                rows = slice(None) if len(values) == 1 else share == value
+                if cfg.horizon == "infinite":
+                    K[rows] = self.gain(0, value)
+                else:
+                    togo = horizon[sel][rows]
+                    self.gain(int(togo.max()), value)  # computes the table far enough
+                    K[rows] = self._gains[round(value, 12)][togo - 1]
+            gain[sel] = K[:, 0, 0]
+            off = c - target
+            u_c = np.matmul(-K, off[:, :, None])[:, :, 0]  # what -K @ (c - target) gives
+            u[sel] = u_c
+            c_d = c + (cfg.dt * share)[:, None] * u_c
+            desired[sel] = c_d
+            if cfg.mode == "direct":
+                goals[sel] = target
+            elif cfg.mode == "same":
+                goals[sel] = own[sel, :2] + cfg.dt * u_c
             else:
-                togo = horizon[ids[rows]]
-                self.gain(int(togo.max()), float(value))  # computes the table far enough
-                K[rows] = self._gains[round(float(value), 12)][togo - 1]
-        gain[ids] = K[:, 0, 0]
-        off = c - target
-        u_c = np.matmul(-K, off[:, :, None])[:, :, 0]  # what -K @ (c - target) gives
-        u[ids] = u_c
-        c_d = c + (cfg.dt * share)[:, None] * u_c
-        desired[ids] = c_d
-        if cfg.mode == "direct":
-            goals[ids] = target
-        elif cfg.mode == "same":
-            goals[ids] = own[ids, :2] + cfg.dt * u_c
-        else:
-            goals[ids], weight[ids], iterations[ids], ik_err[ids] = self._inverse_kinematics(
-                t_s, ids, mean, xy, seen_count, movable, movable_count, off, c_d, target
-            )  # fmt: skip
-        if cfg.landed_clearance_m > 0:
-            # the goal stays clear of the landed canopies by the wind's push too, so that an
-            # agent holding its goal is not parked on the avoidance's keep-out boundary
-            clearance = cfg.landed_clearance_m + cfg.landed_push_m
-            d = goals[ids, None, :] - xy
-            r2 = np.where(landed, d[:, :, 0] * d[:, :, 0] + d[:, :, 1] * d[:, :, 1], np.inf)
-            # keep_clear returns the goal unchanged when it is in no disc
-            for k in np.flatnonzero(r2.min(axis=1) < clearance * clearance).tolist():
-                i = int(ids[k])
-                goals[i] = keep_clear(goals[i], own[i, :2], xy[k, landed[k]], clearance)
+                goals[sel], weight[sel], iterations[sel], ik_err[sel] = self._inverse_kinematics(
+                    t_s, ids, mean, xy, seen_count, movable, movable_count, off, c_d, target
+                )  # fmt: skip
+            if cfg.landed_clearance_m > 0 and movable_count.sum() < seen_count.sum():
+                # the goal stays clear of the landed canopies by the wind's push too, so that
+                # an agent holding its goal is not parked on the avoidance's keep-out boundary
+                clearance = cfg.landed_clearance_m + cfg.landed_push_m
+                d = goals[sel, None, :] - xy
+                r2 = np.where(landed, d[:, :, 0] * d[:, :, 0] + d[:, :, 1] * d[:, :, 1], np.inf)
+                # keep_clear returns the goal unchanged when it is in no disc
+                for k in np.flatnonzero(r2.min(axis=1) < clearance * clearance).tolist():
+                    i = int(ids[k])
+                    goals[i] = keep_clear(goals[i], own[i, :2], xy[k, landed[k]], clearance)
         return GuidanceOutput(mode=cfg.mode, goals=goals, centroid=centroid,
                               desired_centroid=desired, input=u, gain=gain,
                               horizon_steps=horizon, weight=weight, iterations=iterations,
