@@ -339,11 +339,12 @@ def _ik_batch(start: np.ndarray, rows: np.ndarray, fixed_sum: np.ndarray, n: np.
     count, size = start.shape[:2]
     n_k = n.astype(float)[:, None]
     a_k = (1.0 / (n * n))[:, None]
-    if rows.min() == size:
-        invs = 1.0 / (w2[:, None, None] + b2s)  # D^-1
+    w2_3 = w2[:, None, None]
+    if rows[0] == size:
+        invs = 1.0 / (w2_3 + b2s)  # D^-1
     else:
         valid = (np.arange(size)[None, :] < rows[:, None])[:, :, None]
-        invs = np.divide(1.0, w2[:, None, None] + b2s, out=np.zeros_like(b2s), where=valid)
+        invs = np.divide(1.0, w2_3 + b2s, out=np.zeros_like(b2s), where=valid)
     groups = _groups(rows)
     if scalar.all():
         denom = 1.0 + a_k * rows[:, None] * invs[:, 0]
@@ -354,71 +355,81 @@ def _ik_batch(start: np.ndarray, rows: np.ndarray, fixed_sum: np.ndarray, n: np.
         denom = np.where(scalar, 1.0 + a_k[:, 0] * rows * invs[:, 0, 0],
                          1.0 + a_k[:, 0] * inv_sum)[:, None]  # fmt: skip
     # the problems' constants, of the problems in ``live`` (gathered when it shrinks)
-    const = (rows, want, fixed_sum, n_k, post, start, b2s, w2, invs, a_k, denom)
+    const = (rows, want, fixed_sum, n_k, post, start, b2s, w2, w2_3, invs, a_k, denom)
 
     def evaluate(x: np.ndarray, c: tuple, groups: list, first: bool = False) -> tuple:
-        """E(x) of the problems c, with the residuals e_c, e_x and beta^2 (x0 - x) (zero at
-        x0: ``first``)."""
+        """E(x) of the problems c, |e_c|^2, and the residuals e_c, e_x and beta^2 (x0 - x)
+        (zero at x0: ``first``)."""
         _, want, fixed, n_, post, start, b2, w2, *_ = c
+        k = len(x)
         e_c = want - (x.sum(axis=1) + fixed) / n_
         e_x = post - x
-        energy = _dots(e_c, e_c)
-        if first:
-            back = pulled = np.zeros_like(x)  # its dot product is zero too
-        else:
-            back = start - x
-            pulled = b2 * back
+        flat = e_x.reshape(k, -1)
+        postural = np.empty(k)
         for m, sub in groups:
-            shape = (sub.stop - sub.start, 2 * m)
-            e_x_m = e_x[sub, :m].reshape(shape)
-            energy[sub] += w2[sub] * _dots(e_x_m, e_x_m)
-            if not first:  # the dot of (x - x0) with beta^2 (x - x0), signs and all
-                energy[sub] += _dots(pulled[sub, :m].reshape(shape), back[sub, :m].reshape(shape))
-        return energy, e_c, e_x, pulled
+            part = flat[sub, : 2 * m]
+            np.vecdot(part, part, out=postural[sub])
+        centroid = _dots(e_c, e_c)
+        energy = centroid + w2 * postural
+        if first:  # x = x0: the damping's dot product is zero
+            return energy, centroid, e_c, e_x, np.zeros_like(x)
+        back = start - x
+        pulled = b2 * back
+        flat_p, flat_b = pulled.reshape(k, -1), back.reshape(k, -1)
+        damping = np.empty(k)
+        for m, sub in groups:  # the dot of (x - x0) with beta^2 (x - x0), signs and all
+            np.vecdot(flat_p[sub, : 2 * m], flat_b[sub, : 2 * m], out=damping[sub])
+        energy += damping
+        return energy, centroid, e_c, e_x, pulled
 
     x = start.copy()
-    e_now, e_c, e_x, pulled = evaluate(x, const, groups, first=True)
+    e_now, centroid, e_c, e_x, pulled = evaluate(x, const, groups, first=True)
     iterations = np.zeros(count, int)
     converged = np.zeros(count, bool)
-    live, c, x_l = np.arange(count), const, x
-    while True:
-        iterations[live] += 1
-        rows_l, _, _, n_l, _, _, _, w2_l, invs_l, a_l, denom_l = c
+    error2 = np.empty(count)  # |e_c|^2 at the end
+    live, c, x_l, it = np.arange(count), const, x, 0
+    while True:  # over the problems still running (``live``), all at the same iteration
+        it += 1
+        rows_l, _, _, n_l, _, _, _, _, w2_l, invs_l, a_l, denom_l = c
         # J'e_c + w^2 e_x + beta^2 (x0 - x)
-        g = (e_c / n_l)[:, None, :] + w2_l[:, None, None] * e_x + pulled
+        g = (e_c / n_l)[:, None, :] + w2_l * e_x
+        g += pulled
         dg = invs_l * g
         dx = dg - invs_l * (a_l * dg.sum(axis=1) / denom_l)[:, None, :]
         trial = x_l + float(alpha) * dx
-        e_trial, e_c, e_x, pulled = evaluate(trial, c, groups)
-        searching = ~(e_trial <= e_now)
-        if alpha >= 1e-6 and searching.any():  # backtracking: halve while the energy grows
+        e_trial, centroid, e_c, e_x, pulled = evaluate(trial, c, groups)
+        if alpha >= 1e-6 and not np.all(e_trial <= e_now):
+            # backtracking: the step halved while the energy grows
+            searching = ~(e_trial <= e_now)
             step = np.full(len(live), float(alpha))
             while searching.any():
                 now = np.flatnonzero(searching)
                 step[now] *= 0.5
                 trial[now] = x_l[now] + step[now, None, None] * dx[now]
-                c_now = tuple(v[now] for v in c)
-                e_trial[now], e_c[now], e_x[now], pulled[now] = evaluate(
-                    trial[now], c_now, _groups(rows_l[now]))  # fmt: skip
+                (e_trial[now], centroid[now], e_c[now], e_x[now],
+                 pulled[now]) = evaluate(trial[now], tuple(v[now] for v in c),
+                                         _groups(rows_l[now]))  # fmt: skip
                 done = (e_trial[now] <= e_now[now]) | (step[now] < 1e-6)
                 searching[now[done]] = False
-        moved = np.abs(trial - x_l).max(axis=(1, 2))
-        x[live] = trial
-        stop = moved < tolerance_m
-        converged[live[stop]] = True
-        going = ~stop & (iterations[live] < max_iterations)
-        if going.all():
+        if len(live) == count:
+            x = trial
+        else:
+            x[live] = trial
+        stop = np.abs(trial - x_l).max(axis=(1, 2)) < tolerance_m
+        if it >= max_iterations or stop.all():
+            iterations[live], converged[live], error2[live] = it, stop, centroid
+            break
+        if not stop.any():
             x_l, e_now = trial, e_trial
             continue
-        if not going.any():
-            break
-        keep = np.flatnonzero(going)
+        ended = live[stop]
+        iterations[ended], converged[ended], error2[ended] = it, True, centroid[stop]
+        keep = np.flatnonzero(~stop)
         live, c = live[keep], tuple(v[keep] for v in c)
         groups = _groups(c[0])
         x_l, e_now = trial[keep], e_trial[keep]
         e_c, e_x, pulled = e_c[keep], e_x[keep], pulled[keep]
-    e_c = want - (x.sum(axis=1) + fixed_sum) / n_k
-    return x, np.sqrt(_dots(e_c, e_c)), iterations, converged
+    return x, np.sqrt(error2), iterations, converged
 
 
 @dataclass(frozen=True)
