@@ -558,6 +558,13 @@ class Guidance:
             gains = self._gains[key] = more if gains is None else np.concatenate([gains, more])
         return gains[steps_to_go - 1]
 
+    def _gains_for(self, share: float, steps_to_go: np.ndarray) -> np.ndarray:
+        """(k, 2, 2): :meth:`gain` of each of ``steps_to_go`` (0 there: infinite horizon)."""
+        if self.cfg.horizon == "infinite":
+            return np.broadcast_to(self.gain(0, share), (len(steps_to_go), 2, 2))
+        self.gain(int(steps_to_go.max()), share)  # the table far enough
+        return self._gains[round(float(share), 12)][steps_to_go - 1]
+
     def _remember_landed(self, mean: np.ndarray, known: np.ndarray, cov: np.ndarray | None
                          ) -> None:  # fmt: skip
         """Remember where each agent believed the others landed (they no longer move)."""
@@ -567,17 +574,20 @@ class Guidance:
             self._landed_xy = np.zeros((n, n, 2))
         model = self.cfg.model
         down = known & believed_landed(mean[:, :, 2], cov, model.landed_altitude_m, model.kappa)
-        np.fill_diagonal(down, False)
-        self._landed |= down
-        assert self._landed_xy is not None
-        self._landed_xy[down] = mean[down][:, :2]
+        down.flat[:: n + 1] = False  # not oneself
+        if down.any():
+            self._landed |= down
+            assert self._landed_xy is not None
+            self._landed_xy[down] = mean[down][:, :2]
 
     def _inverse_kinematics(self, t_s: float, ids: np.ndarray, mean: np.ndarray, xy: np.ndarray,
                             seen_count: np.ndarray, movable: np.ndarray, movable_count: np.ndarray,
-                            off: np.ndarray, c_d: np.ndarray, target: np.ndarray
+                            off: np.ndarray, c_d: np.ndarray, target: np.ndarray,
+                            any_landed: bool
                             ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:  # fmt: skip
-        """The IK of the guided agents ``ids`` (rows of xy, movable, ...; ``off`` = c - target):
-        their goals (own new positions), postural weights, iterations and centroid errors.
+        """The IK of the guided agents ``ids`` (rows of xy, movable, ...; ``off`` = c - target;
+        ``any_landed``: whether they have seen an agent land): their goals (own new positions),
+        postural weights, iterations and centroid errors.
 
         Agent i's problem is :func:`ik_solve`'s with x0 its movable columns in order and the
         seen landed ones fixed, laid out as :func:`ik_solves` lays it out (rows [0, m), zeros
@@ -599,7 +609,7 @@ class Guidance:
         xy_o = xy[order]
         start = np.zeros((count, size, 2))
         start[r, pos] = xy_o[r, col]
-        if movable_count.sum() == seen_count.sum():  # no landed agent: nothing fixed
+        if not any_landed:  # nothing fixed
             fixed_sum = np.zeros((count, 2))
         else:
             fixed_sum = np.where(movable[order, :, None], 0.0, xy_o).sum(axis=1)  # 0: not seen
@@ -657,66 +667,71 @@ class Guidance:
         self._remember_landed(mean, known, cov)
         assert self._landed is not None and self._landed_xy is not None
         target = np.asarray(cfg.target_xy, float)
+        guided = phase == 2
+        ids = np.flatnonzero(guided)
+        count = len(ids)
+        every = count == n
         goals = own[:, :2].copy()
-        centroid, desired, u = goals.copy(), goals.copy(), np.zeros((n, 2))
-        gain = np.zeros(n)
         horizon = np.zeros(n, int)
         weight, ik_err = np.zeros(n), np.zeros(n)
         iterations = np.zeros(n, int)
-        shares = np.ones(n)
-        guided = np.asarray(phase) == 2
-        ids = np.flatnonzero(guided)
-        count = len(ids)
+        if not every:  # the rows of the agents not guided
+            centroid, desired, u = goals.copy(), goals.copy(), np.zeros((n, 2))
+            gain, shares = np.zeros(n), np.ones(n)
         if count:
             for i in ids.tolist():
                 self._opened_s.setdefault(i, t_s)
             # every guided agent's row of the swarm, over all N columns: who it has seen
             # (known, or seen land), where (xy; zero where not seen: the landed memory is zero
             # where nothing landed), who is landed and who moves
-            sel = slice(None) if count == n else ids
+            sel = slice(None) if every else ids
             landed = self._landed[sel]
             seen = known[sel] | landed
             xy = np.where(known[sel, :, None], mean[sel, :, :2], self._landed_xy[sel])
-            movable = seen & ~landed  # an agent is never landed in its own row
-            seen_count, movable_count = seen.sum(axis=1), movable.sum(axis=1)
+            any_landed = bool(landed.any())
+            movable = seen & ~landed if any_landed else seen  # never landed in one's own row
+            seen_count = seen.sum(axis=1)
+            movable_count = movable.sum(axis=1) if any_landed else seen_count
             c = xy.sum(axis=1) / seen_count[:, None]  # numpy's row order, zeros added
-            centroid[sel] = c
             if cfg.horizon == "to-ground":
                 sink = cfg.model.sink_open_mps if sink_mps is None else np.asarray(sink_mps, float)
                 if np.ndim(sink):
-                    sink = np.broadcast_to(sink, (n,))[sel]
+                    sink = (sink if sink.shape == (n,) else np.broadcast_to(sink, (n,)))[sel]
                 rate = np.maximum(sink, 1e-3)
                 steps = np.ceil(np.maximum(own[sel, 2], 0.0) / (rate * cfg.dt) - 1e-9)
-                if not np.all(np.isfinite(steps)):
+                if not np.isfinite(steps).all():
                     raise ValueError("the time to the ground must be finite")
                 horizon[sel] = np.maximum(steps, 1.0)
-            share = np.ones(count) if cfg.mode == "direct" else movable_count / seen_count
-            shares[sel] = share
-            K = np.empty((count, 2, 2))
-            values = [float(share[0])] if share.min() == share.max() else np.unique(share).tolist()
-            for value in values:  # the gains per share, all steps to go at once
-                rows = slice(None) if len(values) == 1 else share == value
-                if cfg.horizon == "infinite":
-                    K[rows] = self.gain(0, value)
-                else:
-                    togo = horizon[sel][rows]
-                    self.gain(int(togo.max()), value)  # computes the table far enough
-                    K[rows] = self._gains[round(value, 12)][togo - 1]
-            gain[sel] = K[:, 0, 0]
+            if cfg.mode == "direct" or not any_landed:
+                share, values = np.ones(count), [1.0]  # m / n = 1.0 exactly when none landed
+            else:
+                share = movable_count / seen_count
+                values = np.unique(share).tolist()
+            if len(values) == 1:  # the gains per share, all steps to go at once
+                K = self._gains_for(values[0], horizon[sel])
+            else:
+                K = np.empty((count, 2, 2))
+                for value in values:
+                    rows = share == value
+                    K[rows] = self._gains_for(value, horizon[sel][rows])
             off = c - target
-            u_c = np.matmul(-K, off[:, :, None])[:, :, 0]  # what -K @ (c - target) gives
-            u[sel] = u_c
+            u_c = np.matmul(-K, off[:, :, None]).reshape(count, 2)  # what -K @ (c - target) gives
             c_d = c + (cfg.dt * share)[:, None] * u_c
-            desired[sel] = c_d
+            if every:
+                centroid, desired, u, gain, shares = c, c_d, u_c, K[:, 0, 0].copy(), share
+            else:
+                centroid[sel], desired[sel], u[sel], gain[sel], shares[sel] = (
+                    c, c_d, u_c, K[:, 0, 0], share)  # fmt: skip
             if cfg.mode == "direct":
                 goals[sel] = target
             elif cfg.mode == "same":
                 goals[sel] = own[sel, :2] + cfg.dt * u_c
             else:
                 goals[sel], weight[sel], iterations[sel], ik_err[sel] = self._inverse_kinematics(
-                    t_s, ids, mean, xy, seen_count, movable, movable_count, off, c_d, target
+                    t_s, ids, mean, xy, seen_count, movable, movable_count, off, c_d, target,
+                    any_landed,
                 )  # fmt: skip
-            if cfg.landed_clearance_m > 0 and movable_count.sum() < seen_count.sum():
+            if cfg.landed_clearance_m > 0 and any_landed:
                 # the goal stays clear of the landed canopies by the wind's push too, so that
                 # an agent holding its goal is not parked on the avoidance's keep-out boundary
                 clearance = cfg.landed_clearance_m + cfg.landed_push_m
@@ -726,6 +741,9 @@ class Guidance:
                 for k in np.flatnonzero(r2.min(axis=1) < clearance * clearance).tolist():
                     i = int(ids[k])
                     goals[i] = keep_clear(goals[i], own[i, :2], xy[k, landed[k]], clearance)
+        elif every:  # no agent at all
+            centroid, desired, u = goals.copy(), goals.copy(), np.zeros((n, 2))
+            gain, shares = np.zeros(n), np.ones(n)
         return GuidanceOutput(mode=cfg.mode, goals=goals, centroid=centroid,
                               desired_centroid=desired, input=u, gain=gain,
                               horizon_steps=horizon, weight=weight, iterations=iterations,
