@@ -300,18 +300,20 @@ def ik_solves(x0: Sequence[np.ndarray], fixed: Sequence[np.ndarray],
     return out
 
 
+# the ufuncs' reductions called directly (ndarray.sum, .all, ... are Python wrappers of them)
+_add, _max = np.add.reduce, np.maximum.reduce
+_all, _any = np.logical_and.reduce, np.logical_or.reduce
+#: (A,): u[a] . v[a] of (A, L) arrays, each as np.vdot / ndarray.dot gives it (numpy's vecdot is
+#: the same BLAS dot, row by row)
+_dots = np.vecdot
+
+
 def _groups(rows: np.ndarray) -> list[tuple[int, slice]]:
     """(m, the problems with m rows) for every m in ``rows``, sorted: runs of the same m."""
     if rows[0] == rows[-1]:
         return [(int(rows[0]), slice(0, len(rows)))]
-    edges = [0, *(np.flatnonzero(rows[1:] != rows[:-1]) + 1).tolist(), len(rows)]
+    edges = [0, *((rows[1:] != rows[:-1]).nonzero()[0] + 1).tolist(), len(rows)]
     return [(int(rows[a]), slice(a, b)) for a, b in zip(edges[:-1], edges[1:], strict=False)]
-
-
-def _dots(u: np.ndarray, v: np.ndarray) -> np.ndarray:
-    """(A,): u[a] . v[a] of (A, L) arrays, each as np.vdot / ndarray.dot gives it (numpy's
-    vecdot is the same BLAS dot, row by row)."""
-    return np.vecdot(u, v)
 
 
 def _ik_batch(start: np.ndarray, rows: np.ndarray, fixed_sum: np.ndarray, n: np.ndarray,
@@ -344,14 +346,14 @@ def _ik_batch(start: np.ndarray, rows: np.ndarray, fixed_sum: np.ndarray, n: np.
         invs = 1.0 / (w2_3 + b2s)  # D^-1
     else:
         valid = (np.arange(size)[None, :] < rows[:, None])[:, :, None]
-        invs = np.divide(1.0, w2_3 + b2s, out=np.zeros_like(b2s), where=valid)
+        invs = np.divide(1.0, w2_3 + b2s, out=np.zeros(b2s.shape), where=valid)
     groups = _groups(rows)
-    if scalar.all():
+    if _all(scalar):
         denom = 1.0 + a_k * rows[:, None] * invs[:, 0]
     else:
         inv_sum = np.empty(count)
         for m, which in groups:  # as numpy sums one problem's (m, 1) array
-            inv_sum[which] = invs[which, :m, 0].sum(axis=1)
+            inv_sum[which] = _add(invs[which, :m, 0], 1)
         denom = np.where(scalar, 1.0 + a_k[:, 0] * rows * invs[:, 0, 0],
                          1.0 + a_k[:, 0] * inv_sum)[:, None]  # fmt: skip
     # the problems' constants, of the problems in ``live`` (gathered when it shrinks)
@@ -361,25 +363,32 @@ def _ik_batch(start: np.ndarray, rows: np.ndarray, fixed_sum: np.ndarray, n: np.
         """E(x) of the problems c, |e_c|^2, and the residuals e_c, e_x and beta^2 (x0 - x)
         (zero at x0: ``first``)."""
         _, want, fixed, n_, post, start, b2, w2, *_ = c
-        k = len(x)
-        e_c = want - (x.sum(axis=1) + fixed) / n_
+        k, size = x.shape[:2]
+        whole = len(groups) == 1 and groups[0][0] == size  # one m, no padding
+        e_c = want - (_add(x, 1) + fixed) / n_
         e_x = post - x
         flat = e_x.reshape(k, -1)
-        postural = np.empty(k)
-        for m, sub in groups:
-            part = flat[sub, : 2 * m]
-            np.vecdot(part, part, out=postural[sub])
+        if whole:
+            postural = _dots(flat, flat)
+        else:
+            postural = np.empty(k)
+            for m, sub in groups:
+                part = flat[sub, : 2 * m]
+                _dots(part, part, out=postural[sub])
         centroid = _dots(e_c, e_c)
         energy = centroid + w2 * postural
-        if first:  # x = x0: the damping's dot product is zero
-            return energy, centroid, e_c, e_x, np.zeros_like(x)
+        if first:  # x = x0: the damping's dot product is zero, and beta^2 (x0 - x) too
+            return energy, centroid, e_c, e_x, None
         back = start - x
         pulled = b2 * back
         flat_p, flat_b = pulled.reshape(k, -1), back.reshape(k, -1)
-        damping = np.empty(k)
-        for m, sub in groups:  # the dot of (x - x0) with beta^2 (x - x0), signs and all
-            np.vecdot(flat_p[sub, : 2 * m], flat_b[sub, : 2 * m], out=damping[sub])
-        energy += damping
+        if whole:
+            energy += _dots(flat_p, flat_b)
+        else:
+            damping = np.empty(k)
+            for m, sub in groups:  # the dot of (x - x0) with beta^2 (x - x0), signs and all
+                _dots(flat_p[sub, : 2 * m], flat_b[sub, : 2 * m], out=damping[sub])
+            energy += damping
         return energy, centroid, e_c, e_x, pulled
 
     x = start.copy()
@@ -393,17 +402,20 @@ def _ik_batch(start: np.ndarray, rows: np.ndarray, fixed_sum: np.ndarray, n: np.
         rows_l, _, _, n_l, _, _, _, _, w2_l, invs_l, a_l, denom_l = c
         # J'e_c + w^2 e_x + beta^2 (x0 - x)
         g = (e_c / n_l)[:, None, :] + w2_l * e_x
-        g += pulled
+        if pulled is None:  # at x0: beta^2 (x0 - x) = +0
+            g += 0.0
+        else:
+            g += pulled
         dg = invs_l * g
-        dx = dg - invs_l * (a_l * dg.sum(axis=1) / denom_l)[:, None, :]
+        dx = dg - invs_l * (a_l * _add(dg, 1) / denom_l)[:, None, :]
         trial = x_l + float(alpha) * dx
         e_trial, centroid, e_c, e_x, pulled = evaluate(trial, c, groups)
-        if alpha >= 1e-6 and not np.all(e_trial <= e_now):
+        if alpha >= 1e-6 and not _all(e_trial <= e_now):
             # backtracking: the step halved while the energy grows
             searching = ~(e_trial <= e_now)
             step = np.full(len(live), float(alpha))
-            while searching.any():
-                now = np.flatnonzero(searching)
+            while _any(searching):
+                now = searching.nonzero()[0]
                 step[now] *= 0.5
                 trial[now] = x_l[now] + step[now, None, None] * dx[now]
                 (e_trial[now], centroid[now], e_c[now], e_x[now],
@@ -415,16 +427,16 @@ def _ik_batch(start: np.ndarray, rows: np.ndarray, fixed_sum: np.ndarray, n: np.
             x = trial
         else:
             x[live] = trial
-        stop = np.abs(trial - x_l).max(axis=(1, 2)) < tolerance_m
-        if it >= max_iterations or stop.all():
+        stop = _max(np.abs(trial - x_l), axis=(1, 2)) < tolerance_m
+        if it >= max_iterations or _all(stop):
             iterations[live], converged[live], error2[live] = it, stop, centroid
             break
-        if not stop.any():
+        if not _any(stop):
             x_l, e_now = trial, e_trial
             continue
         ended = live[stop]
         iterations[ended], converged[ended], error2[ended] = it, True, centroid[stop]
-        keep = np.flatnonzero(~stop)
+        keep = (~stop).nonzero()[0]
         live, c = live[keep], tuple(v[keep] for v in c)
         groups = _groups(c[0])
         x_l, e_now = trial[keep], e_trial[keep]
