@@ -595,11 +595,11 @@ class Guidance:
     def _inverse_kinematics(self, t_s: float, ids: np.ndarray, mean: np.ndarray, xy: np.ndarray,
                             seen_count: np.ndarray, movable: np.ndarray, movable_count: np.ndarray,
                             off: np.ndarray, c_d: np.ndarray, target: np.ndarray,
-                            any_landed: bool
-                            ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:  # fmt: skip
+                            any_landed: bool, out: tuple[np.ndarray, ...]) -> None:  # fmt: skip
         """The IK of the guided agents ``ids`` (rows of xy, movable, ...; ``off`` = c - target;
         ``any_landed``: whether they have seen an agent land): their goals (own new positions),
-        postural weights, iterations and centroid errors.
+        postural weights, iterations and centroid errors, written in the rows ``ids`` of the
+        arrays ``out``.
 
         Agent i's problem is :func:`ik_solve`'s with x0 its movable columns in order and the
         seen landed ones fixed, laid out as :func:`ik_solves` lays it out (rows [0, m), zeros
@@ -607,26 +607,26 @@ class Guidance:
         """
         cfg = self.cfg
         count = len(ids)
-        order = np.argsort(movable_count, kind="stable")  # problem j is agent ids[order[j]]
+        order = movable_count.argsort(kind="stable")  # problem j is agent ids[order[j]]
         agent, rows = ids[order], movable_count[order]
         size = int(rows[-1])
         # the movable columns of every problem, in order: (problem, column) row-major
-        r, col = np.nonzero(movable[order])
-        pos = np.arange(len(r)) - (np.cumsum(rows) - rows)[r]  # the row in its problem
+        r, col = movable[order].nonzero()
+        pos = np.arange(len(r)) - (rows.cumsum() - rows)[r]  # the row in its problem
         mine = col == agent[r]
-        if int(mine.sum()) != count:
+        me = pos[mine]  # each problem's own row (one each, in problem order, if it knows itself)
+        if len(me) != count or not _all(r[mine] == np.arange(count)):
             raise ValueError("an agent guided by the IK must know itself")
-        me = np.empty(count, int)
-        me[r[mine]] = pos[mine]
         xy_o = xy[order]
         start = np.zeros((count, size, 2))
         start[r, pos] = xy_o[r, col]
         if not any_landed:  # nothing fixed
             fixed_sum = np.zeros((count, 2))
-        else:
-            fixed_sum = np.where(movable[order, :, None], 0.0, xy_o).sum(axis=1)  # 0: not seen
+        else:  # xy is 0 where not seen
+            fixed_sum = _add(np.where(movable[order, :, None], 0.0, xy_o), 1)
+        c_d = c_d[order]
         post = np.zeros((count, size, 2))
-        post[r, pos] = target if cfg.postural_target == "target" else c_d[order][r]
+        post[r, pos] = target if cfg.postural_target == "target" else c_d[r]
         distance = np.sqrt(_dots(off, off))[order]  # what np.linalg.norm(c - target) gives
         if cfg.postural_schedule == "distance":
             w = cfg.postural_weight * np.array(
@@ -640,25 +640,31 @@ class Guidance:
         b2s = np.zeros((count, size, 1))
         if cfg.ik_share == "time-to-ground":
             # each agent's share of the correction in proportion to its time left; the mean
-            # time left summed as numpy sums each agent's own (m,) array (same m together)
-            t_left = np.zeros((count, size))
+            # time left summed as numpy sums each agent's own (m,) array
             z = np.maximum(mean[agent[r], col, 2], 0.0)
-            t_left[r, pos] = np.maximum(z / cfg.model.sink_open_mps, cfg.dt)
-            for m, which in _groups(rows):
-                t_m = t_left[which, :m]
-                beta = cfg.damping * np.sqrt(t_m.sum(axis=1)[:, None] / m / t_m)
-                b2s[which, :m, 0] = beta * beta
+            t_valid = np.maximum(z / cfg.model.sink_open_mps, cfg.dt)
+            t_left = np.zeros((count, size))
+            t_left[r, pos] = t_valid
+            if size <= 2:  # one or two numbers: their sum is the same in any order
+                total = t_left[:, 0] if size == 1 else t_left[:, 0] + t_left[:, 1]
+                beta = cfg.damping * np.sqrt((total / rows)[r] / t_valid)
+                b2s[r, pos, 0] = beta * beta
+            else:
+                for m, which in _groups(rows):  # the problems of the same m together
+                    t_m = t_left[which, :m]
+                    beta = cfg.damping * np.sqrt(_add(t_m, 1)[:, None] / m / t_m)
+                    b2s[which, :m, 0] = beta * beta
             scalar = np.zeros(count, bool)
         else:
             b2s[r, pos] = float(cfg.damping) ** 2
             scalar = np.ones(count, bool)
         x, error, iterations, _ = _ik_batch(
-            start, rows, fixed_sum, seen_count[order], c_d[order], post, w * w, b2s, scalar,
+            start, rows, fixed_sum, seen_count[order], c_d, post, w * w, b2s, scalar,
             cfg.ik_tolerance_m, cfg.ik_max_iterations, 1.0,
         )  # fmt: skip
-        back = np.empty(count, int)
-        back[order] = np.arange(count)  # problem of each agent
-        return x[back, me[back]], w[back], iterations[back], error[back]
+        goals, weight, its, ik_err = out
+        goals[agent], weight[agent], its[agent], ik_err[agent] = (
+            x[np.arange(count), me], w, iterations, error)  # fmt: skip
 
     def step(self, t_s: float, inputs: GuidanceInputs) -> GuidanceOutput:
         """Goals for the next step, at time ``t_s`` (the inputs: :class:`controllers.signals.
@@ -675,7 +681,7 @@ class Guidance:
         n = len(phase)
         if beliefs.n != n:
             raise ValueError(f"beliefs of {beliefs.n} agents for {n} phases")
-        own = np.einsum("iik->ik", mean)
+        own = mean.diagonal(0, 0, 1).T  # (N, 3): each agent's belief of itself
         self._remember_landed(mean, known, cov)
         assert self._landed is not None and self._landed_xy is not None
         target = np.asarray(cfg.target_xy, float)
@@ -739,10 +745,9 @@ class Guidance:
             elif cfg.mode == "same":
                 goals[sel] = own[sel, :2] + cfg.dt * u_c
             else:
-                goals[sel], weight[sel], iterations[sel], ik_err[sel] = self._inverse_kinematics(
-                    t_s, ids, mean, xy, seen_count, movable, movable_count, off, c_d, target,
-                    any_landed,
-                )  # fmt: skip
+                self._inverse_kinematics(t_s, ids, mean, xy, seen_count, movable, movable_count,
+                                         off, c_d, target, any_landed,
+                                         (goals, weight, iterations, ik_err))  # fmt: skip
             if cfg.landed_clearance_m > 0 and any_landed:
                 # the goal stays clear of the landed canopies by the wind's push too, so that
                 # an agent holding its goal is not parked on the avoidance's keep-out boundary
