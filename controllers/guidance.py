@@ -152,10 +152,11 @@ def _riccati(dt: float, S: np.ndarray, R: np.ndarray, P: np.ndarray, steps: int
 
     Each step is the same numpy operations (the 2x2 products and LAPACK's solve) as one step
     alone. When S, R and P are diagonal (the weights multiples of I), the P of every step are
-    first predicted with scalar arithmetic, then every step is done on its predicted P at once
-    (the numpy operations over the stack); the prediction is kept where each step's P is its
-    predecessor's to the bit (so that the steps are the sequential ones), and the recursion
-    goes on one step at a time from the first step that is not.
+    first predicted with scalar arithmetic, up to a fixed point (a P that the step gives back),
+    then every step is done on its predicted P at once (the numpy operations over the stack);
+    the prediction is kept where each step's P is its successor's to the bit (so that the steps
+    are the sequential ones), the steps after a fixed point that the steps confirm repeat it,
+    and the recursion goes on one step at a time from the first step that is not predicted.
     """
     A, B = np.eye(2), dt * np.eye(2)
     out = np.empty((steps, 2, 2))
@@ -168,16 +169,22 @@ def _riccati(dt: float, S: np.ndarray, R: np.ndarray, P: np.ndarray, steps: int
             h0, h1 = dt * p0, dt * p1
             k0, k1 = h0 * (1.0 / (r0 + h0 * dt)), h1 * (1.0 / (r1 + h1 * dt))
             p0, p1 = s0 + p0 * (1.0 - dt * k0), s1 + p1 * (1.0 - dt * k1)
-        predicted = np.zeros((steps, 2, 2))
+            if (p0, p1) == diag[-1]:
+                break
+        length = len(diag)
+        predicted = np.zeros((length, 2, 2))
         predicted[:, [0, 1], [0, 1]] = diag
         predicted[0] = P
         K = np.linalg.solve(R + B.T @ predicted @ B, B.T @ predicted @ A)
         after = S + A.T @ predicted @ (A - B @ K)
         after = 0.5 * (after + after.swapaxes(1, 2))
-        wrong = np.flatnonzero(np.any(_bits(after[:-1]) != _bits(predicted[1:]), axis=(1, 2)))
-        done = steps if not len(wrong) else int(wrong[0]) + 1
+        wrong = np.any(_bits(after[:-1]) != _bits(predicted[1:]), axis=(1, 2)).nonzero()[0]
+        done = length if not len(wrong) else int(wrong[0]) + 1
         out[:done] = K[:done]
         P = after[done - 1]
+        if done == length < steps and np.array_equal(_bits(P), _bits(predicted[-1])):
+            out[done:] = K[-1]  # a fixed point: the steps after it are the same step
+            done = steps
     for r in range(done, steps):
         K = np.linalg.solve(R + B.T @ P @ B, B.T @ P @ A)
         P = S + A.T @ P @ (A - B @ K)
@@ -308,6 +315,17 @@ _all, _any = np.logical_and.reduce, np.logical_or.reduce
 _dots = np.vecdot
 
 
+def _row_sum(x: np.ndarray) -> np.ndarray:
+    """x.sum(axis=1) of (A, M, 2): numpy adds the rows in order, as here for M <= 4."""
+    size = x.shape[1]
+    if size > 4:
+        return _add(x, 1)
+    total = x[:, 0]
+    for j in range(1, size):
+        total = total + x[:, j]
+    return total
+
+
 def _groups(rows: np.ndarray) -> list[tuple[int, slice]]:
     """(m, the problems with m rows) for every m in ``rows``, sorted: runs of the same m."""
     if rows[0] == rows[-1]:
@@ -365,7 +383,7 @@ def _ik_batch(start: np.ndarray, rows: np.ndarray, fixed_sum: np.ndarray, n: np.
         _, want, fixed, n_, post, start, b2, w2, *_ = c
         k, size = x.shape[:2]
         whole = len(groups) == 1 and groups[0][0] == size  # one m, no padding
-        e_c = want - (_add(x, 1) + fixed) / n_
+        e_c = want - (_row_sum(x) + fixed) / n_
         e_x = post - x
         flat = e_x.reshape(k, -1)
         if whole:
@@ -407,7 +425,7 @@ def _ik_batch(start: np.ndarray, rows: np.ndarray, fixed_sum: np.ndarray, n: np.
         else:
             g += pulled
         dg = invs_l * g
-        dx = dg - invs_l * (a_l * _add(dg, 1) / denom_l)[:, None, :]
+        dx = dg - invs_l * (a_l * _row_sum(dg) / denom_l)[:, None, :]
         trial = x_l + float(alpha) * dx
         e_trial, centroid, e_c, e_x, pulled = evaluate(trial, c, groups)
         if alpha >= 1e-6 and not _all(e_trial <= e_now):
@@ -427,7 +445,7 @@ def _ik_batch(start: np.ndarray, rows: np.ndarray, fixed_sum: np.ndarray, n: np.
             x = trial
         else:
             x[live] = trial
-        stop = _max(np.abs(trial - x_l), axis=(1, 2)) < tolerance_m
+        stop = _max(np.abs(trial - x_l).reshape(len(trial), -1), 1) < tolerance_m
         if it >= max_iterations or _all(stop):
             iterations[live], converged[live], error2[live] = it, stop, centroid
             break
