@@ -377,57 +377,47 @@ def _ik_batch(start: np.ndarray, rows: np.ndarray, fixed_sum: np.ndarray, n: np.
     # the problems' constants, of the problems in ``live`` (gathered when it shrinks)
     const = (rows, want, fixed_sum, n_k, post, start, b2s, w2, w2_3, invs, a_k, denom)
 
-    def evaluate(x: np.ndarray, c: tuple, groups: list, first: bool = False) -> tuple:
-        """E(x) of the problems c, |e_c|^2, and the residuals e_c, e_x and beta^2 (x0 - x)
-        (zero at x0: ``first``)."""
-        _, want, fixed, n_, post, start, b2, w2, *_ = c
-        k, size = x.shape[:2]
-        whole = len(groups) == 1 and groups[0][0] == size  # one m, no padding
-        e_c = want - (_row_sum(x) + fixed) / n_
-        e_x = post - x
-        flat = e_x.reshape(k, -1)
-        if whole:
-            postural = _dots(flat, flat)
-        else:
-            postural = np.empty(k)
-            for m, sub in groups:
-                part = flat[sub, : 2 * m]
-                _dots(part, part, out=postural[sub])
-        centroid = _dots(e_c, e_c)
-        energy = centroid + w2 * postural
-        if first:  # x = x0: the damping's dot product is zero, and beta^2 (x0 - x) too
-            return energy, centroid, e_c, e_x, None
-        back = start - x
-        pulled = b2 * back
-        flat_p, flat_b = pulled.reshape(k, -1), back.reshape(k, -1)
-        if whole:
-            energy += _dots(flat_p, flat_b)
-        else:
-            damping = np.empty(k)
-            for m, sub in groups:  # the dot of (x - x0) with beta^2 (x - x0), signs and all
-                _dots(flat_p[sub, : 2 * m], flat_b[sub, : 2 * m], out=damping[sub])
-            energy += damping
-        return energy, centroid, e_c, e_x, pulled
+    def buffers(k: int, groups: list) -> tuple:
+        """Room for the factors of the energies' dots of k problems: U = (e_x, beta^2 (x0 - x)),
+        V = (e_x, x0 - x), and the dots; the views of each run of m."""
+        u, v, dots = np.empty((2, k, size, 2)), np.empty((2, k, size, 2)), np.empty((2, k))
+        u_f, v_f = u.reshape(2, k, -1), v.reshape(2, k, -1)
+        return u, v, dots, [(u_f[:, sub, : 2 * m], v_f[:, sub, : 2 * m], dots[:, sub])
+                            for m, sub in groups]  # fmt: skip
 
-    x = start.copy()
-    e_now, centroid, e_c, e_x, pulled = evaluate(x, const, groups, first=True)
+    def evaluate(x: np.ndarray, c: tuple, room: tuple) -> tuple:
+        """E(x) of the problems c, |e_c|^2, and the residuals e_c, e_x and beta^2 (x0 - x)
+        (views of ``room``, the problems' :func:`buffers`)."""
+        _, want, fixed, n_, post, start, b2, w2, *_ = c
+        u, v, dots, parts = room
+        e_c = want - (_row_sum(x) + fixed) / n_
+        np.subtract(post, x, out=u[0])
+        np.subtract(post, x, out=v[0])
+        np.subtract(start, x, out=v[1])  # the dot of (x - x0) with beta^2 (x - x0), signs and all
+        np.multiply(b2, v[1], out=u[1])
+        for a, b, out in parts:
+            _dots(a, b, out=out)
+        centroid = _dots(e_c, e_c)
+        energy = centroid + w2 * dots[0]
+        energy += dots[1]
+        return energy, centroid, e_c, u[0], u[1]
+
+    room = buffers(count, groups)
+    e_now, centroid, e_c, e_x, pulled = evaluate(start, const, room)
     iterations = np.zeros(count, int)
     converged = np.zeros(count, bool)
     error2 = np.empty(count)  # |e_c|^2 at the end
-    live, c, x_l, it = np.arange(count), const, x, 0
+    live, c, x, x_l, it = np.arange(count), const, start, start, 0
     while True:  # over the problems still running (``live``), all at the same iteration
         it += 1
         rows_l, _, _, n_l, _, _, _, _, w2_l, invs_l, a_l, denom_l = c
         # J'e_c + w^2 e_x + beta^2 (x0 - x)
         g = (e_c / n_l)[:, None, :] + w2_l * e_x
-        if pulled is None:  # at x0: beta^2 (x0 - x) = +0
-            g += 0.0
-        else:
-            g += pulled
+        g += pulled
         dg = invs_l * g
         dx = dg - invs_l * (a_l * _row_sum(dg) / denom_l)[:, None, :]
         trial = x_l + float(alpha) * dx
-        e_trial, centroid, e_c, e_x, pulled = evaluate(trial, c, groups)
+        e_trial, centroid, e_c, e_x, pulled = evaluate(trial, c, room)
         if alpha >= 1e-6 and not _all(e_trial <= e_now):
             # backtracking: the step halved while the energy grows
             searching = ~(e_trial <= e_now)
@@ -436,9 +426,10 @@ def _ik_batch(start: np.ndarray, rows: np.ndarray, fixed_sum: np.ndarray, n: np.
                 now = searching.nonzero()[0]
                 step[now] *= 0.5
                 trial[now] = x_l[now] + step[now, None, None] * dx[now]
+                sub = _groups(rows_l[now])
                 (e_trial[now], centroid[now], e_c[now], e_x[now],
                  pulled[now]) = evaluate(trial[now], tuple(v[now] for v in c),
-                                         _groups(rows_l[now]))  # fmt: skip
+                                         buffers(len(now), sub))  # fmt: skip
                 done = (e_trial[now] <= e_now[now]) | (step[now] < 1e-6)
                 searching[now[done]] = False
         if len(live) == count:
@@ -457,6 +448,7 @@ def _ik_batch(start: np.ndarray, rows: np.ndarray, fixed_sum: np.ndarray, n: np.
         keep = (~stop).nonzero()[0]
         live, c = live[keep], tuple(v[keep] for v in c)
         groups = _groups(c[0])
+        room = buffers(len(keep), groups)
         x_l, e_now = trial[keep], e_trial[keep]
         e_c, e_x, pulled = e_c[keep], e_x[keep], pulled[keep]
     return x, np.sqrt(error2), iterations, converged
