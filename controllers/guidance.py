@@ -369,32 +369,39 @@ def _ik_batch(start: np.ndarray, rows: np.ndarray, fixed_sum: np.ndarray, n: np.
     if _all(scalar):
         denom = 1.0 + a_k * rows[:, None] * invs[:, 0]
     else:
-        inv_sum = np.empty(count)
-        for m, which in groups:  # as numpy sums one problem's (m, 1) array
-            inv_sum[which] = _add(invs[which, :m, 0], 1)
-        denom = np.where(scalar, 1.0 + a_k[:, 0] * rows * invs[:, 0, 0],
-                         1.0 + a_k[:, 0] * inv_sum)[:, None]  # fmt: skip
+        if size <= 2:  # one or two numbers (and zeros): their sum is the same in any order
+            inv_sum = invs[:, 0, 0] if size == 1 else invs[:, 0, 0] + invs[:, 1, 0]
+        else:
+            inv_sum = np.empty(count)
+            for m, which in groups:  # as numpy sums one problem's (m, 1) array
+                inv_sum[which] = _add(invs[which, :m, 0], 1)
+        denom = 1.0 + a_k[:, 0] * inv_sum
+        if _any(scalar):
+            denom = np.where(scalar, 1.0 + a_k[:, 0] * rows * invs[:, 0, 0], denom)
+        denom = denom[:, None]
     # the problems' constants, of the problems in ``live`` (gathered when it shrinks)
     const = (rows, want, fixed_sum, n_k, post, start, b2s, w2, w2_3, invs, a_k, denom)
 
     def buffers(k: int, groups: list) -> tuple:
         """Room for the factors of the energies' dots of k problems: U = (e_x, beta^2 (x0 - x)),
-        V = (e_x, x0 - x), and the dots; the views of each run of m."""
-        u, v, dots = np.empty((2, k, size, 2)), np.empty((2, k, size, 2)), np.empty((2, k))
+        V = (e_x, x0 - x) (zero to start with), and the dots; the views of each run of m."""
+        u, v, dots = np.zeros((2, k, size, 2)), np.zeros((2, k, size, 2)), np.empty((2, k))
         u_f, v_f = u.reshape(2, k, -1), v.reshape(2, k, -1)
         return u, v, dots, [(u_f[:, sub, : 2 * m], v_f[:, sub, : 2 * m], dots[:, sub])
                             for m, sub in groups]  # fmt: skip
 
-    def evaluate(x: np.ndarray, c: tuple, room: tuple) -> tuple:
+    def evaluate(x: np.ndarray, c: tuple, room: tuple, first: bool = False) -> tuple:
         """E(x) of the problems c, |e_c|^2, and the residuals e_c, e_x and beta^2 (x0 - x)
-        (views of ``room``, the problems' :func:`buffers`)."""
+        (views of ``room``, the problems' :func:`buffers`; ``first``: x = x0, where x0 - x
+        and beta^2 (x0 - x) are +0 as the buffers start)."""
         _, want, fixed, n_, post, start, b2, w2, *_ = c
         u, v, dots, parts = room
         e_c = want - (_row_sum(x) + fixed) / n_
         np.subtract(post, x, out=u[0])
         np.subtract(post, x, out=v[0])
-        np.subtract(start, x, out=v[1])  # the dot of (x - x0) with beta^2 (x - x0), signs and all
-        np.multiply(b2, v[1], out=u[1])
+        if not first:  # the dot of (x - x0) with beta^2 (x - x0), signs and all
+            np.subtract(start, x, out=v[1])
+            np.multiply(b2, v[1], out=u[1])
         for a, b, out in parts:
             _dots(a, b, out=out)
         centroid = _dots(e_c, e_c)
@@ -403,7 +410,7 @@ def _ik_batch(start: np.ndarray, rows: np.ndarray, fixed_sum: np.ndarray, n: np.
         return energy, centroid, e_c, u[0], u[1]
 
     room = buffers(count, groups)
-    e_now, centroid, e_c, e_x, pulled = evaluate(start, const, room)
+    e_now, centroid, e_c, e_x, pulled = evaluate(start, const, room, first=True)
     iterations = np.zeros(count, int)
     converged = np.zeros(count, bool)
     error2 = np.empty(count)  # |e_c|^2 at the end
@@ -416,7 +423,7 @@ def _ik_batch(start: np.ndarray, rows: np.ndarray, fixed_sum: np.ndarray, n: np.
         g += pulled
         dg = invs_l * g
         dx = dg - invs_l * (a_l * _row_sum(dg) / denom_l)[:, None, :]
-        trial = x_l + float(alpha) * dx
+        trial = x_l + dx if alpha == 1.0 else x_l + float(alpha) * dx  # 1.0 dx is dx
         e_trial, centroid, e_c, e_x, pulled = evaluate(trial, c, room)
         if alpha >= 1e-6 and not _all(e_trial <= e_now):
             # backtracking: the step halved while the energy grows
@@ -584,7 +591,7 @@ class Guidance:
         """(k, 2, 2): :meth:`gain` of each of ``steps_to_go`` (0 there: infinite horizon)."""
         if self.cfg.horizon == "infinite":
             return np.broadcast_to(self.gain(0, share), (len(steps_to_go), 2, 2))
-        self.gain(int(steps_to_go.max()), share)  # the table far enough
+        self.gain(int(_max(steps_to_go)), share)  # the table far enough
         return self._gains[round(float(share), 12)][steps_to_go - 1]
 
     def _remember_landed(self, mean: np.ndarray, known: np.ndarray, cov: np.ndarray | None
@@ -597,7 +604,7 @@ class Guidance:
         model = self.cfg.model
         down = known & believed_landed(mean[:, :, 2], cov, model.landed_altitude_m, model.kappa)
         down.flat[:: n + 1] = False  # not oneself
-        if down.any():
+        if _any(down, None):
             self._landed |= down
             assert self._landed_xy is not None
             self._landed_xy[down] = mean[down][:, :2]
@@ -625,7 +632,7 @@ class Guidance:
         pos = np.arange(len(r)) - (rows.cumsum() - rows)[r]  # the row in its problem
         mine = col == agent[r]
         me = pos[mine]  # each problem's own row (one each, in problem order, if it knows itself)
-        if len(me) != count or not _all(r[mine] == np.arange(count)):
+        if len(me) != count:  # at most one own row per problem
             raise ValueError("an agent guided by the IK must know itself")
         xy_o = xy[order]
         start = np.zeros((count, size, 2))
@@ -696,7 +703,7 @@ class Guidance:
         assert self._landed is not None and self._landed_xy is not None
         target = np.asarray(cfg.target_xy, float)
         guided = phase == 2
-        ids = np.flatnonzero(guided)
+        ids = guided.nonzero()[0]
         count = len(ids)
         every = count == n
         goals = own[:, :2].copy()
@@ -716,18 +723,18 @@ class Guidance:
             landed = self._landed[sel]
             seen = known[sel] | landed
             xy = np.where(known[sel, :, None], mean[sel, :, :2], self._landed_xy[sel])
-            any_landed = bool(landed.any())
+            any_landed = bool(_any(landed, None))
             movable = seen & ~landed if any_landed else seen  # never landed in one's own row
-            seen_count = seen.sum(axis=1)
-            movable_count = movable.sum(axis=1) if any_landed else seen_count
-            c = xy.sum(axis=1) / seen_count[:, None]  # numpy's row order, zeros added
+            seen_count = _add(seen, 1)
+            movable_count = _add(movable, 1) if any_landed else seen_count
+            c = _add(xy, 1) / seen_count[:, None]  # numpy's row order, zeros added
             if cfg.horizon == "to-ground":
                 sink = cfg.model.sink_open_mps if sink_mps is None else np.asarray(sink_mps, float)
-                if np.ndim(sink):
+                if getattr(sink, "ndim", 0):
                     sink = (sink if sink.shape == (n,) else np.broadcast_to(sink, (n,)))[sel]
                 rate = np.maximum(sink, 1e-3)
                 steps = np.ceil(np.maximum(own[sel, 2], 0.0) / (rate * cfg.dt) - 1e-9)
-                if not np.isfinite(steps).all():
+                if not _all(np.isfinite(steps)):
                     raise ValueError("the time to the ground must be finite")
                 horizon[sel] = np.maximum(steps, 1.0)
             if cfg.mode == "direct" or not any_landed:
@@ -765,7 +772,7 @@ class Guidance:
                 d = goals[sel, None, :] - xy
                 r2 = np.where(landed, d[:, :, 0] * d[:, :, 0] + d[:, :, 1] * d[:, :, 1], np.inf)
                 # keep_clear returns the goal unchanged when it is in no disc
-                for k in np.flatnonzero(r2.min(axis=1) < clearance * clearance).tolist():
+                for k in (np.minimum.reduce(r2, 1) < clearance * clearance).nonzero()[0].tolist():
                     i = int(ids[k])
                     goals[i] = keep_clear(goals[i], own[i, :2], xy[k, landed[k]], clearance)
         elif every:  # no agent at all
