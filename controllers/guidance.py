@@ -660,13 +660,13 @@ class Guidance:
             # time left summed as numpy sums each agent's own (m,) array
             z = np.maximum(mean[agent[r], col, 2], 0.0)
             t_valid = np.maximum(z / cfg.model.sink_open_mps, cfg.dt)
-            t_left = np.zeros((count, size))
-            t_left[r, pos] = t_valid
             if size <= 2:  # one or two numbers: their sum is the same in any order
-                total = t_left[:, 0] if size == 1 else t_left[:, 0] + t_left[:, 1]
+                total = np.bincount(r, t_valid, count)
                 beta = cfg.damping * np.sqrt((total / rows)[r] / t_valid)
                 b2s[r, pos, 0] = beta * beta
             else:
+                t_left = np.zeros((count, size))
+                t_left[r, pos] = t_valid
                 for m, which in _groups(rows):  # the problems of the same m together
                     t_m = t_left[which, :m]
                     beta = cfg.damping * np.sqrt(_add(t_m, 1)[:, None] / m / t_m)
