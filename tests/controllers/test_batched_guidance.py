@@ -3,7 +3,11 @@ per-agent code gave (tests/controllers/oracle_guidance.py): ``ik_solves`` and th
 ``ik_solve`` on random problems (movable and fixed agents, one postural target or one each,
 scalar or per-agent damping, tolerances and iteration caps that stop some problems early), and
 ``Guidance.step`` over a few steps of random swarms with landed agents (every mode, horizon,
-postural rule and share), all within 1e-9."""
+postural rule and share), all to the bit: the batched code does the oracle's floating-point
+operations one for one (the same sums in the same order, the same BLAS dots and products, the
+same libm exp), so the tolerance is zero. The finite-horizon gains (predicted, then checked by
+the recursion over the stack) and the gain tables grown from their last P are those of the
+plain recursion, to the bit too."""
 
 from __future__ import annotations
 
@@ -11,13 +15,20 @@ import numpy as np
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from controllers.guidance import Guidance, GuidanceConfig, ik_solve, ik_solves
+from controllers.guidance import (
+    Guidance,
+    GuidanceConfig,
+    finite_horizon_gains,
+    ik_solve,
+    ik_solves,
+    weight_matrix,
+)
 from controllers.signals import GuidanceInputs
 
 from . import oracle_guidance
 from .test_batched_avoidance import swarm_inputs
 
-TOL = 1e-9
+TOL = 0.0  # bit-identical (was 1e-9)
 
 problem = st.tuples(
     st.integers(0, 2**32 - 1),  # seed of its numbers
@@ -80,7 +91,7 @@ def test_guidance_steps_equal_the_oracle(seed, n, spacing, noisy, landed, mode, 
                          ik_share=share, landed_clearance_m=clearance, landed_push_m=2.0)  # fmt: skip
     mine, theirs = Guidance(cfg), oracle_guidance.OracleGuidance(cfg)
     rng = np.random.default_rng(seed)
-    for k in range(3):  # the landed memory and the opening times carry over
+    for k in range(5):  # the landed memory and the opening times carry over
         inputs = swarm_inputs(seed + k, n, spacing, noisy, False, min(landed, n))
         sink = rng.uniform(1.0, 5.0, n) if k else None
         step = GuidanceInputs(inputs.phase, inputs.beliefs, sink)
@@ -90,3 +101,44 @@ def test_guidance_steps_equal_the_oracle(seed, n, spacing, noisy, landed, mode, 
             assert np.abs(getattr(a, name) - getattr(b, name)).max(initial=0.0) <= TOL, name
         for name in ("horizon_steps", "iterations", "guided"):
             assert np.array_equal(getattr(a, name), getattr(b, name)), name
+
+
+def recursion(dt, S, R, steps, terminal=None):
+    """finite_horizon_gains as it was: the Riccati recursion one step at a time."""
+    S, R = weight_matrix(S, "S", definite=False), weight_matrix(R, "R")
+    A, B = np.eye(2), dt * np.eye(2)
+    P = S if terminal is None else weight_matrix(terminal, "terminal", definite=False)
+    out = np.empty((steps, 2, 2))
+    for r in range(steps):
+        K = np.linalg.solve(R + B.T @ P @ B, B.T @ P @ A)
+        P = S + A.T @ P @ (A - B @ K)
+        P = 0.5 * (P + P.T)
+        out[r] = K
+    return out
+
+
+def bits(a):
+    return np.ascontiguousarray(a).view(np.int64)
+
+
+weight = st.one_of(
+    st.floats(0.01, 200.0),  # times I: the predicted recursion
+    st.tuples(st.floats(0.01, 200.0), st.floats(0.01, 200.0)).map(np.diag),  # diagonal: too
+    st.tuples(st.floats(1.0, 200.0), st.floats(-0.5, 0.5)).map(  # not diagonal: step by step
+        lambda v: np.array([[v[0], v[1]], [v[1], v[0]]])),
+)
+
+
+@settings(max_examples=80, deadline=None)
+@given(dt=st.floats(0.01, 5.0), S=weight, R=weight, steps=st.integers(1, 400),
+       terminal=st.one_of(st.none(), weight), grow=st.integers(1, 3))  # fmt: skip
+def test_gains_equal_the_recursion(dt, S, R, steps, terminal, grow):
+    assert np.array_equal(bits(finite_horizon_gains(dt, S, R, steps, terminal)),
+                          bits(recursion(dt, S, R, steps, terminal)))  # fmt: skip
+    # a guidance's gain table, grown (doubling) from its last P, is the recursion's too
+    cfg = GuidanceConfig(mode="ik", target_xy=(0.0, 0.0), dt=dt, state_weight=S, input_weight=R)
+    guidance = Guidance(cfg)
+    for k in range(grow):
+        guidance.gain(steps * (k + 1), 0.5)
+    table = guidance._gains[0.5]
+    assert np.array_equal(bits(table), bits(recursion(dt * 0.5, S, R, len(table))))
