@@ -66,6 +66,25 @@ Differences from the original MATLAB code (reference notes §2.8, bugs 9 and 10)
 - the centroid the IK moves and the centroid the LQR steers are the same (the original's IK used
   the unweighted mean of the seen agents while its LQR used the precision-weighted ĉ_i), and
   agents believed landed stay fixed in it (their columns are not in J).
+
+Computation (issue 16). :meth:`Guidance.step` treats the guided agents together, on arrays of
+their rows of the swarm ((guided, N): whom each has seen, where, who is landed and who moves),
+and gives what one agent at a time gave (tests/controllers/oracle_guidance.py) to the bit: it
+does the same floating-point operations, only on more numbers per numpy call:
+
+- the sums over an agent's rows are numpy's sums of its own rows in order, with zeros added
+  where it has seen no one (exact); a sum that numpy would split differently (the mean time
+  left, over a contiguous row) is taken per number of rows m, unless it has one or two terms;
+- the IK problems of all agents (:func:`_ik_batch`) are laid out in zero-padded arrays, in the
+  order of their m; every iteration and line-search step runs over the problems still running,
+  and the energies, whose comparison decides the line search, are the BLAS dots of each
+  problem's own 2m numbers (numpy's vecdot, one call per run of the same m), as np.vdot gave;
+- the gains are tables per airborne share (:meth:`Guidance.gain`); a table grows by going on
+  with the Riccati recursion from its last P, and for weights that are multiples of I the
+  recursion is predicted with scalars, up to its fixed point, then checked step by step with
+  the same numpy operations done over the stack at once (:func:`_riccati`);
+- the goals are pushed out of the landed discs (:func:`keep_clear`) only for the agents whose
+  goal is in one, which are the only ones keep_clear would move.
 """
 
 from __future__ import annotations
