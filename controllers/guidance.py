@@ -632,10 +632,10 @@ class Guidance:
                             seen_count: np.ndarray, movable: np.ndarray, movable_count: np.ndarray,
                             off: np.ndarray, c_d: np.ndarray, target: np.ndarray,
                             any_landed: bool, out: tuple[np.ndarray, ...]) -> None:  # fmt: skip
-        """The IK of the guided agents ``ids`` (rows of xy, movable, ...; ``off`` = c - target;
-        ``any_landed``: whether they have seen an agent land): their goals (own new positions),
-        postural weights, iterations and centroid errors, written in the rows ``ids`` of the
-        arrays ``out``.
+        """The IK of the guided agents ``ids`` (rows of movable, ..., columns of xy; ``off`` =
+        c - target; ``any_landed``: whether they have seen an agent land): their goals (own new
+        positions), postural weights, iterations and centroid errors, written in the rows
+        ``ids`` of the arrays ``out``.
 
         Agent i's problem is :func:`ik_solve`'s with x0 its movable columns in order and the
         seen landed ones fixed, laid out as :func:`ik_solves` lays it out (rows [0, m), zeros
@@ -653,13 +653,16 @@ class Guidance:
         me = pos[mine]  # each problem's own row (one each, in problem order, if it knows itself)
         if len(me) != count:  # at most one own row per problem
             raise ValueError("an agent guided by the IK must know itself")
-        xy_o = xy[order]
         start = np.zeros((count, size, 2))
-        start[r, pos] = xy_o[r, col]
+        start[r, pos] = xy[col, order[r]]
         if not any_landed:  # nothing fixed
             fixed_sum = np.zeros((count, 2))
-        else:  # xy is 0 where not seen
-            fixed_sum = _add(np.where(movable[order, :, None], 0.0, xy_o), 1)
+        else:  # the seen landed agents, in order (xy is 0 where not seen)
+            fixed, kept = np.empty((len(xy), count, 2)), movable[order].T
+            xy_o = xy[:, order]
+            fixed[:, :, 0] = np.where(kept, 0.0, xy_o[:, :, 0])
+            fixed[:, :, 1] = np.where(kept, 0.0, xy_o[:, :, 1])
+            fixed_sum = _add(fixed, 0)
         c_d = c_d[order]
         post = np.zeros((count, size, 2))
         post[r, pos] = target if cfg.postural_target == "target" else c_d[r]
@@ -736,17 +739,23 @@ class Guidance:
             for i in ids.tolist():
                 self._opened_s.setdefault(i, t_s)
             # every guided agent's row of the swarm, over all N columns: who it has seen
-            # (known, or seen land), where (xy; zero where not seen: the landed memory is zero
-            # where nothing landed), who is landed and who moves
+            # (known, or seen land), who is landed and who moves, and where: xy[j, k], agent
+            # j as guided agent k believes it (zero where not seen: the landed memory is zero
+            # where nothing landed), so that the sums over the agents an agent has seen are
+            # a reduction over the first axis, numpy's sum of the agent's rows in order
             sel = slice(None) if every else ids
             landed = self._landed[sel]
+            known_t, mean_t = known[sel].T, mean[sel].transpose(1, 0, 2)
+            landed_t = self._landed_xy[sel].transpose(1, 0, 2)
+            xy = np.empty((n, count, 2))  # built coordinate by coordinate: faster
+            xy[:, :, 0] = np.where(known_t, mean_t[:, :, 0], landed_t[:, :, 0])
+            xy[:, :, 1] = np.where(known_t, mean_t[:, :, 1], landed_t[:, :, 1])
             seen = known[sel] | landed
-            xy = np.where(known[sel, :, None], mean[sel, :, :2], self._landed_xy[sel])
             any_landed = bool(_any(landed, None))
             movable = seen & ~landed if any_landed else seen  # never landed in one's own row
             seen_count = _add(seen, 1)
             movable_count = _add(movable, 1) if any_landed else seen_count
-            c = _add(xy, 1) / seen_count[:, None]  # numpy's row order, zeros added
+            c = _add(xy, 0) / seen_count[:, None]  # numpy's row order, zeros added
             if cfg.horizon == "to-ground":
                 sink = cfg.model.sink_open_mps if sink_mps is None else np.asarray(sink_mps, float)
                 if getattr(sink, "ndim", 0):
@@ -788,12 +797,12 @@ class Guidance:
                 # the goal stays clear of the landed canopies by the wind's push too, so that
                 # an agent holding its goal is not parked on the avoidance's keep-out boundary
                 clearance = cfg.landed_clearance_m + cfg.landed_push_m
-                d = goals[sel, None, :] - xy
-                r2 = np.where(landed, d[:, :, 0] * d[:, :, 0] + d[:, :, 1] * d[:, :, 1], np.inf)
+                d = goals[sel][None, :, :] - xy
+                r2 = np.where(landed.T, d[:, :, 0] * d[:, :, 0] + d[:, :, 1] * d[:, :, 1], np.inf)
                 # keep_clear returns the goal unchanged when it is in no disc
-                for k in (np.minimum.reduce(r2, 1) < clearance * clearance).nonzero()[0].tolist():
+                for k in (np.minimum.reduce(r2, 0) < clearance * clearance).nonzero()[0].tolist():
                     i = int(ids[k])
-                    goals[i] = keep_clear(goals[i], own[i, :2], xy[k, landed[k]], clearance)
+                    goals[i] = keep_clear(goals[i], own[i, :2], xy[landed[k], k], clearance)
         elif every:  # no agent at all
             centroid, desired, u = goals.copy(), goals.copy(), np.zeros((n, 2))
             gain, shares = np.zeros(n), np.ones(n)
