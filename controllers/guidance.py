@@ -621,11 +621,20 @@ class Guidance:
             self._landed = np.zeros((n, n), bool)
             self._landed_xy = np.zeros((n, n, 2))
         model = self.cfg.model
+        assert self._landed_xy is not None
+        if cov is not None and 8 * int(_add(known, None)) < n * n:  # few beliefs: those only
+            i, j = known.nonzero()
+            down = believed_landed(mean[i, j, 2], cov[i, j], model.landed_altitude_m, model.kappa)
+            down &= i != j  # not oneself
+            if _any(down):
+                i, j = i[down], j[down]
+                self._landed[i, j] = True
+                self._landed_xy[i, j] = mean[i, j, :2]
+            return
         down = known & believed_landed(mean[:, :, 2], cov, model.landed_altitude_m, model.kappa)
         down.flat[:: n + 1] = False  # not oneself
         if _any(down, None):
             self._landed |= down
-            assert self._landed_xy is not None
             self._landed_xy[down] = mean[down][:, :2]
 
     def _inverse_kinematics(self, t_s: float, ids: np.ndarray, mean: np.ndarray, xy: np.ndarray,

@@ -3,7 +3,7 @@ per-agent code gave (tests/controllers/oracle_guidance.py): ``ik_solves`` and th
 ``ik_solve`` on random problems (movable and fixed agents, one postural target or one each,
 scalar or per-agent damping, tolerances and iteration caps that stop some problems early), and
 ``Guidance.step`` over a few steps of random swarms with landed agents (every mode, horizon,
-postural rule and share), all to the bit: the batched code does the oracle's floating-point
+postural rule and share; each agent knowing most others, or a few), all to the bit: the batched code does the oracle's floating-point
 operations one for one (the same sums in the same order, the same BLAS dots and products, the
 same libm exp), so the tolerance is zero. The finite-horizon gains (predicted, then checked by
 the recursion over the stack) and the gain tables grown from their last P are those of the
@@ -23,7 +23,7 @@ from controllers.guidance import (
     ik_solves,
     weight_matrix,
 )
-from controllers.signals import GuidanceInputs
+from controllers.signals import Beliefs, GuidanceInputs
 
 from . import oracle_guidance
 from .test_batched_avoidance import swarm_inputs
@@ -83,9 +83,10 @@ def test_ik_solves_equal_the_oracle(specs, tolerance, max_iterations):
     schedule=st.sampled_from(["distance", "time"]),
     share=st.sampled_from(["time-to-ground", "uniform"]),
     clearance=st.sampled_from([0.0, 15.0]),
+    few=st.booleans(),
 )
 def test_guidance_steps_equal_the_oracle(seed, n, spacing, noisy, landed, mode, horizon,
-                                         postural_target, schedule, share, clearance):  # fmt: skip
+                                         postural_target, schedule, share, clearance, few):  # fmt: skip
     cfg = GuidanceConfig(mode=mode, target_xy=(120.0, -80.0), horizon=horizon,
                          postural_target=postural_target, postural_schedule=schedule,
                          ik_share=share, landed_clearance_m=clearance, landed_push_m=2.0)  # fmt: skip
@@ -93,8 +94,13 @@ def test_guidance_steps_equal_the_oracle(seed, n, spacing, noisy, landed, mode, 
     rng = np.random.default_rng(seed)
     for k in range(5):  # the landed memory and the opening times carry over
         inputs = swarm_inputs(seed + k, n, spacing, noisy, False, min(landed, n))
+        beliefs = inputs.beliefs
+        if few:  # each agent knows a few others (as out of sensing range), itself always
+            known = beliefs.known & (rng.random((n, n)) < 0.12)
+            np.fill_diagonal(known, True)
+            beliefs = Beliefs(beliefs.mean, known, beliefs.cov)
         sink = rng.uniform(1.0, 5.0, n) if k else None
-        step = GuidanceInputs(inputs.phase, inputs.beliefs, sink)
+        step = GuidanceInputs(inputs.phase, beliefs, sink)
         a, b = mine.step(float(k), step), theirs.step(float(k), step)
         for name in ("goals", "centroid", "desired_centroid", "input", "gain", "weight",
                      "ik_error_m", "share"):  # fmt: skip
