@@ -402,31 +402,32 @@ def _ik_batch(start: np.ndarray, rows: np.ndarray, fixed_sum: np.ndarray, n: np.
     const = (rows, want, fixed_sum, n_k, post, start, b2s, w2, w2_3, invs, a_k, denom)
 
     def buffers(k: int, groups: list) -> tuple:
-        """Room for the factors of the energies' dots of k problems: U = (e_x, beta^2 (x0 - x)),
-        V = (e_x, x0 - x) (zero to start with), and the dots; the views of each run of m."""
-        u, v, dots = np.zeros((2, k, size, 2)), np.zeros((2, k, size, 2)), np.empty((2, k))
-        u_f, v_f = u.reshape(2, k, -1), v.reshape(2, k, -1)
-        return u, v, dots, [(u_f[:, sub, : 2 * m], v_f[:, sub, : 2 * m], dots[:, sub])
-                            for m, sub in groups]  # fmt: skip
+        """Room for the residuals of k problems, W = (e_x, beta^2 (x0 - x), x0 - x) (zero to
+        start with), the factors of the energies' two dots being W[:2] and W[::2], and for
+        the dots; the views of each run of m."""
+        w, dots = np.zeros((3, k, size, 2)), np.empty((2, k))
+        flat = w.reshape(3, k, -1)
+        parts = [(flat[:2, sub, : 2 * m], flat[::2, sub, : 2 * m], dots[:, sub])
+                 for m, sub in groups]  # fmt: skip
+        return w[0], w[1], w[2], dots[0], dots[1], parts
 
     def evaluate(x: np.ndarray, c: tuple, room: tuple, first: bool = False) -> tuple:
         """E(x) of the problems c, |e_c|^2, and the residuals e_c, e_x and beta^2 (x0 - x)
         (views of ``room``, the problems' :func:`buffers`; ``first``: x = x0, where x0 - x
         and beta^2 (x0 - x) are +0 as the buffers start)."""
         _, want, fixed, n_, post, start, b2, w2, *_ = c
-        u, v, dots, parts = room
+        e_x, pulled, back, postural, damping, parts = room
         e_c = want - (_row_sum(x) + fixed) / n_
-        np.subtract(post, x, out=u[0])
-        np.subtract(post, x, out=v[0])
+        np.subtract(post, x, out=e_x)
         if not first:  # the dot of (x - x0) with beta^2 (x - x0), signs and all
-            np.subtract(start, x, out=v[1])
-            np.multiply(b2, v[1], out=u[1])
+            np.subtract(start, x, out=back)
+            np.multiply(b2, back, out=pulled)
         for a, b, out in parts:
             _dots(a, b, out=out)
         centroid = _dots(e_c, e_c)
-        energy = centroid + w2 * dots[0]
-        energy += dots[1]
-        return energy, centroid, e_c, u[0], u[1]
+        energy = centroid + w2 * postural
+        energy += damping
+        return energy, centroid, e_c, e_x, pulled
 
     room = buffers(count, groups)
     e_now, centroid, e_c, e_x, pulled = evaluate(start, const, room, first=True)
