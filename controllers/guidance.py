@@ -611,8 +611,11 @@ class Guidance:
         """(k, 2, 2): :meth:`gain` of each of ``steps_to_go`` (0 there: infinite horizon)."""
         if self.cfg.horizon == "infinite":
             return np.broadcast_to(self.gain(0, share), (len(steps_to_go), 2, 2))
-        self.gain(int(_max(steps_to_go)), share)  # the table far enough
-        return self._gains[round(float(share), 12)][steps_to_go - 1]
+        table, top = self._gains.get(round(float(share), 12)), int(_max(steps_to_go))
+        if table is None or len(table) < top:
+            self.gain(top, share)  # the table far enough
+            table = self._gains[round(float(share), 12)]
+        return table[steps_to_go - 1]
 
     def _remember_landed(self, mean: np.ndarray, known: np.ndarray, cov: np.ndarray | None
                          ) -> None:  # fmt: skip
@@ -789,7 +792,9 @@ class Guidance:
                     K[rows] = self._gains_for(value, horizon[sel][rows])
             off = c - target
             u_c = np.matmul(-K, off[:, :, None]).reshape(count, 2)  # what -K @ (c - target) gives
-            c_d = c + (cfg.dt * share)[:, None] * u_c
+            # c + dt share u (dt 1.0 = dt: the same numbers when no one landed)
+            c_d = c + (cfg.dt * u_c if len(values) == 1 and values[0] == 1.0
+                       else (cfg.dt * share)[:, None] * u_c)  # fmt: skip
             if every:
                 centroid, desired, u, gain, shares = c, c_d, u_c, K[:, 0, 0].copy(), share
             else:
