@@ -608,7 +608,8 @@ class Guidance:
         return gains[steps_to_go - 1]
 
     def _gains_for(self, share: float, steps_to_go: np.ndarray) -> np.ndarray:
-        """(k, 2, 2): :meth:`gain` of each of ``steps_to_go`` (0 there: infinite horizon)."""
+        """(k, 2, 2): the gains :meth:`gain` gives at this share for each of ``steps_to_go``
+        (all the steady-state one with the infinite horizon)."""
         if self.cfg.horizon == "infinite":
             return np.broadcast_to(self.gain(0, share), (len(steps_to_go), 2, 2))
         table, top = self._gains.get(round(float(share), 12)), int(_max(steps_to_go))
