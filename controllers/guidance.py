@@ -627,7 +627,9 @@ class Guidance:
             self._landed_xy = np.zeros((n, n, 2))
         model = self.cfg.model
         assert self._landed_xy is not None
-        if cov is not None and 8 * int(_add(known, None)) < n * n:  # few beliefs: those only
+        # few beliefs (an eighth of N^2 or less) in a swarm of some tens: those only (the
+        # gathers cost more than they save in a small swarm)
+        if cov is not None and n >= 32 and 8 * int(_add(known, None)) < n * n:
             i, j = known.nonzero()
             down = believed_landed(mean[i, j, 2], cov[i, j], model.landed_altitude_m, model.kappa)
             down &= i != j  # not oneself
