@@ -73,7 +73,7 @@ def test_ik_solves_equal_the_oracle(specs, tolerance, max_iterations):
 @settings(max_examples=40, deadline=None)
 @given(
     seed=st.integers(0, 2**32 - 1),
-    n=st.integers(1, 30),
+    n=st.integers(1, 40),  # from 32 up, a landed memory of few beliefs kept pair by pair
     spacing=st.floats(6.0, 40.0),
     noisy=st.booleans(),
     landed=st.integers(0, 4),
@@ -96,7 +96,7 @@ def test_guidance_steps_equal_the_oracle(seed, n, spacing, noisy, landed, mode, 
         inputs = swarm_inputs(seed + k, n, spacing, noisy, False, min(landed, n))
         beliefs = inputs.beliefs
         if few:  # each agent knows a few others (as out of sensing range), itself always
-            known = beliefs.known & (rng.random((n, n)) < 0.12)
+            known = beliefs.known & (rng.random((n, n)) < 0.06)
             np.fill_diagonal(known, True)
             beliefs = Beliefs(beliefs.mean, known, beliefs.cov)
         sink = rng.uniform(1.0, 5.0, n) if k else None
