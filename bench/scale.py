@@ -57,6 +57,21 @@ every N):
 1000 agents: 18 s. From 100 agents up the avoidance is 3.7-3.9x faster and the guidance
 1.8x; at 13, where the batches are small, 2.5x and 1.3x. The whole chain: 2.5x at 100 and
 1000 agents, flat in N from 100 to 1000 but for the localization.)
+
+After the guidance's per-agent loop was batched too (``Guidance.step`` on the guided agents'
+rows at once, the IK's energies as batched BLAS dots, the gain tables' Riccati recursion
+predicted and checked over the stack), ``--sizes 13,100 --oracle --repeat 3``, 2026-12-18,
+the 2-core machine shared with two other jobs (load about 2.7):
+
+    N     code    locali.  guidance    avoidance   master  total
+    13    now     147      34          310         122     612
+    13    oracle  155      226         762         131     1274
+    100   now     39       10          209         67      324
+    100   oracle  36       188         679         64      967
+
+(the run metrics bit-identical with the oracle at both N; the guidance was 192 and 123 in the
+table above. On this shared machine the 13-agent guidance figure moves by some 20 % from
+run to run.)
 """
 
 from __future__ import annotations
