@@ -329,9 +329,20 @@ def ik_solves(x0: Sequence[np.ndarray], fixed: Sequence[np.ndarray],
 # the ufuncs' reductions called directly (ndarray.sum, .all, ... are Python wrappers of them)
 _add, _max = np.add.reduce, np.maximum.reduce
 _all, _any = np.logical_and.reduce, np.logical_or.reduce
-#: (A,): u[a] . v[a] of (A, L) arrays, each as np.vdot / ndarray.dot gives it (numpy's vecdot is
-#: the same BLAS dot, row by row)
-_dots = np.vecdot
+
+
+def _matmul_dots(u: np.ndarray, v: np.ndarray, out: np.ndarray | None = None) -> np.ndarray:
+    """np.vecdot for numpy < 2: a row times a column in matmul is the same BLAS dot."""
+    dots = np.matmul(u[..., None, :], v[..., :, None])[..., 0, 0]
+    if out is None:
+        return dots
+    out[...] = dots
+    return out
+
+
+#: (..., L) by (..., L) -> (...): u . v along the last axis, each as np.vdot / ndarray.dot gives
+#: it (numpy's vecdot is the same BLAS dot, row by row)
+_dots = getattr(np, "vecdot", _matmul_dots)
 
 
 def _row_sum(x: np.ndarray) -> np.ndarray:
