@@ -66,6 +66,25 @@ Differences from the original MATLAB code (reference notes §2.8, bugs 9 and 10)
 - the centroid the IK moves and the centroid the LQR steers are the same (the original's IK used
   the unweighted mean of the seen agents while its LQR used the precision-weighted ĉ_i), and
   agents believed landed stay fixed in it (their columns are not in J).
+
+Computation (issue 16). :meth:`Guidance.step` treats the guided agents together, on arrays of
+their rows of the swarm ((guided, N): whom each has seen, where, who is landed and who moves),
+and gives what one agent at a time gave (tests/controllers/oracle_guidance.py) to the bit: it
+does the same floating-point operations, only on more numbers per numpy call:
+
+- the sums over an agent's rows are numpy's sums of its own rows in order, with zeros added
+  where it has seen no one (exact); a sum that numpy would split differently (the mean time
+  left, over a contiguous row) is taken per number of rows m, unless it has one or two terms;
+- the IK problems of all agents (:func:`_ik_batch`) are laid out in zero-padded arrays, in the
+  order of their m; every iteration and line-search step runs over the problems still running,
+  and the energies, whose comparison decides the line search, are the BLAS dots of each
+  problem's own 2m numbers (numpy's vecdot, one call per run of the same m), as np.vdot gave;
+- the gains are tables per airborne share (:meth:`Guidance.gain`); a table grows by going on
+  with the Riccati recursion from its last P, and for weights that are multiples of I the
+  recursion is predicted with scalars, up to its fixed point, then checked step by step with
+  the same numpy operations done over the stack at once (:func:`_riccati`);
+- the goals are pushed out of the landed discs (:func:`keep_clear`) only for the agents whose
+  goal is in one, which are the only ones keep_clear would move.
 """
 
 from __future__ import annotations
@@ -136,15 +155,61 @@ def finite_horizon_gains(dt: float, S: np.ndarray, R: np.ndarray, steps: int,
     if steps < 1:
         raise ValueError("steps must be >= 1")
     S, R = weight_matrix(S, "S", definite=False), weight_matrix(R, "R")
-    A, B = np.eye(2), dt * np.eye(2)
     P = S if terminal is None else weight_matrix(terminal, "terminal", definite=False)
+    return _riccati(dt, S, R, P, steps)[0]
+
+
+def _bits(a: np.ndarray) -> np.ndarray:
+    return np.ascontiguousarray(a).view(np.int64)
+
+
+def _riccati(dt: float, S: np.ndarray, R: np.ndarray, P: np.ndarray, steps: int
+             ) -> tuple[np.ndarray, np.ndarray]:  # fmt: skip
+    """``steps`` steps of the backward recursion from P (S, R validated): the gains K (steps,
+    2, 2) and the P after the last, K_r = (R + B'P_{r-1}B)^-1 B'P_{r-1}A, P_r = S +
+    A'P_{r-1}(A - B K_r), symmetrized.
+
+    Each step is the same numpy operations (the 2x2 products and LAPACK's solve) as one step
+    alone. When S, R and P are diagonal (the weights multiples of I), the P of every step are
+    first predicted with scalar arithmetic, up to a fixed point (a P that the step gives back),
+    then every step is done on its predicted P at once (the numpy operations over the stack);
+    the prediction is kept where each step's P is its successor's to the bit (so that the steps
+    are the sequential ones), the steps after a fixed point that the steps confirm repeat it,
+    and the recursion goes on one step at a time from the first step that is not predicted.
+    """
+    A, B = np.eye(2), dt * np.eye(2)
     out = np.empty((steps, 2, 2))
-    for r in range(steps):
+    done = 0
+    if steps > 1 and not any(m[0, 1] or m[1, 0] for m in (S, R, P)):
+        (s0, s1), (r0, r1), (p0, p1) = (np.diag(m).tolist() for m in (S, R, P))
+        diag = []
+        for _ in range(steps):  # the 2x2 steps of diagonal matrices, entry by entry
+            diag.append((p0, p1))
+            h0, h1 = dt * p0, dt * p1
+            k0, k1 = h0 * (1.0 / (r0 + h0 * dt)), h1 * (1.0 / (r1 + h1 * dt))
+            p0, p1 = s0 + p0 * (1.0 - dt * k0), s1 + p1 * (1.0 - dt * k1)
+            if (p0, p1) == diag[-1]:
+                break
+        length = len(diag)
+        predicted = np.zeros((length, 2, 2))
+        predicted[:, [0, 1], [0, 1]] = diag
+        predicted[0] = P
+        K = np.linalg.solve(R + B.T @ predicted @ B, B.T @ predicted @ A)
+        after = S + A.T @ predicted @ (A - B @ K)
+        after = 0.5 * (after + after.swapaxes(1, 2))
+        wrong = np.any(_bits(after[:-1]) != _bits(predicted[1:]), axis=(1, 2)).nonzero()[0]
+        done = length if not len(wrong) else int(wrong[0]) + 1
+        out[:done] = K[:done]
+        P = after[done - 1]
+        if done == length < steps and np.array_equal(_bits(P), _bits(predicted[-1])):
+            out[done:] = K[-1]  # a fixed point: the steps after it are the same step
+            done = steps
+    for r in range(done, steps):
         K = np.linalg.solve(R + B.T @ P @ B, B.T @ P @ A)
         P = S + A.T @ P @ (A - B @ K)
         P = 0.5 * (P + P.T)
         out[r] = K
-    return out
+    return out, P
 
 
 def postural_weight(schedule: str, w_max: float, distance_m: float, scale_m: float,
@@ -217,113 +282,214 @@ def ik_solves(x0: Sequence[np.ndarray], fixed: Sequence[np.ndarray],
               w: Sequence[float], beta: Sequence[float | np.ndarray], tolerance_m: float = 1e-6,
               max_iterations: int = 50, alpha: float = 1.0) -> list[IkResult]:  # fmt: skip
     """:func:`ik_solve` of A problems at once (item a of every sequence is problem a's), each
-    result as ik_solve gives it, to the bit.
-
-    The problems' agents are laid out in (A, M, 2) arrays, M the largest m; every step runs
-    over all problems at once, the sums over each problem's agents row after row as numpy sums
-    one problem's (m, 2) array; the energies, whose comparison decides the line search, are
-    reduced problem by problem (their dot products as for one problem), and each problem stops
-    on its own (converged, or ``max_iterations``).
+    result as ik_solve gives it, to the bit: the problems are laid out in zero-padded arrays,
+    in the order of their numbers of movable agents, and solved by :func:`_ik_batch`.
     """
     count = len(x0)
-    prepared = []
-    for k in range(count):
-        x0_k = np.asarray(x0[k], float)
-        fixed_k = np.asarray(fixed[k], float).reshape(-1, 2)
-        m, n = len(x0_k), len(x0_k) + len(fixed_k)
-        if m == 0:
-            raise ValueError("no movable agent")
+    if not count:
+        return []
+    x0_k = [np.asarray(v, float) for v in x0]
+    fixed_k = [np.asarray(v, float).reshape(-1, 2) for v in fixed]
+    rows = np.array([len(v) for v in x0_k])
+    if not np.all(rows > 0):
+        raise ValueError("no movable agent")
+    size = int(rows.max())
+    order = np.argsort(rows, kind="stable")  # problem order[j] is row j of the arrays
+    start, post = np.zeros((count, size, 2)), np.zeros((count, size, 2))
+    b2s = np.zeros((count, size, 1))
+    scalar = np.zeros(count, bool)
+    for j, k in enumerate(order.tolist()):
+        m = rows[k]
         beta_k = np.asarray(beta[k], float)
         if beta_k.ndim and beta_k.shape != (m,):
             raise ValueError(f"beta must be a number or have shape ({m},), not {beta_k.shape}")
         if not np.all(beta_k > 0):
             raise ValueError("beta must be > 0")
-        w2 = w[k] * w[k]
-        a = 1.0 / (n * n)
+        start[j, :m] = x0_k[k]
+        post[j, :m] = np.asarray(postural[k], float)
         if beta_k.ndim:
-            b2 = (beta_k * beta_k)[:, None]  # (m, 1)
-            inv = 1.0 / (w2 + b2)  # D^-1
-            denom = 1.0 + a * float(inv.sum())
+            b2s[j, :m, 0] = beta_k * beta_k
         else:
-            b2 = float(beta_k) ** 2
-            inv = 1.0 / (w2 + b2)
-            denom = 1.0 + a * m * inv
-        prepared.append((x0_k, m, n, w2, a, b2, inv, denom, fixed_k.sum(axis=0)))
-    if not count:
-        return []
-    size = max(p[1] for p in prepared)
-    rows = np.array([p[1] for p in prepared])
-    valid = np.arange(size)[None, :] < rows[:, None]  # (A, M)
-    start = np.zeros((count, size, 2))
-    b2s, invs = np.zeros((count, size, 1)), np.zeros((count, size, 1))
-    post = np.zeros((count, size, 2))
-    for k, (x0_k, m, _, _, _, b2, inv, _, _) in enumerate(prepared):
-        start[k, :m] = x0_k
-        b2s[k, :m] = b2
-        invs[k, :m] = inv
-        post[k, :m] = np.asarray(postural[k], float)
-    n_k = np.array([float(p[2]) for p in prepared])[:, None]
-    w2_k = np.array([p[3] for p in prepared], float)
-    a_k = np.array([p[4] for p in prepared], float)[:, None]
-    denom_k = np.array([p[7] for p in prepared], float)[:, None]
-    fixed_sum = np.array([p[8] for p in prepared])
-    want = np.array([np.asarray(d, float) for d in desired])
+            b2s[j, :m] = float(beta_k) ** 2
+            scalar[j] = True
+    n = np.array([m + len(f) for m, f in zip(rows.tolist(), fixed_k, strict=True)])[order]
+    w_k = np.array([float(v) for v in w])[order]
+    fixed_sum = np.array([f.sum(axis=0) for f in fixed_k])[order]
+    want = np.array([np.asarray(d, float) for d in desired])[order]
+    x, error, iterations, converged = _ik_batch(start, rows[order], fixed_sum, n, want, post,
+                                                w_k * w_k, b2s, scalar, tolerance_m,
+                                                max_iterations, alpha)  # fmt: skip
+    out: list[IkResult] = [None] * count  # type: ignore[list-item]
+    for j, k in enumerate(order.tolist()):
+        out[k] = IkResult(x=x[j, : rows[k]].copy(), centroid_error_m=float(error[j]),
+                          iterations=int(iterations[j]), converged=bool(converged[j]))  # fmt: skip
+    return out
 
-    def row_sum(x: np.ndarray, which: np.ndarray) -> np.ndarray:
-        """(len(which), 2): the problems' x.sum(axis=0) over their own rows, in numpy's order
-        (``x``: the rows of the problems ``which``)."""
-        total = x[:, 0].copy()
-        for r in range(1, size):
-            total = np.where(valid[which, r, None], total + x[:, r], total)
-        return total
 
-    def energies(x: np.ndarray, which: np.ndarray) -> np.ndarray:
-        e_c = want[which] - (row_sum(x, which) + fixed_sum[which]) / n_k[which]
-        e_x = post[which] - x
-        moved = x - start[which]
-        weighted = b2s[which] * moved
-        out = np.empty(len(which))
-        for j, k in enumerate(which.tolist()):
-            m = rows[k]
-            out[j] = float(e_c[j] @ e_c[j] + w2_k[k] * np.vdot(e_x[j, :m], e_x[j, :m])
-                           + np.vdot(weighted[j, :m], moved[j, :m]))  # fmt: skip
-        return out
+# the ufuncs' reductions called directly (ndarray.sum, .all, ... are Python wrappers of them)
+_add, _max = np.add.reduce, np.maximum.reduce
+_all, _any = np.logical_and.reduce, np.logical_or.reduce
 
-    x = start.copy()
-    every = np.arange(count)
-    e_now = energies(x, every)
+
+def _matmul_dots(u: np.ndarray, v: np.ndarray, out: np.ndarray | None = None) -> np.ndarray:
+    """np.vecdot for numpy < 2: a row times a column in matmul is the same BLAS dot."""
+    dots = np.matmul(u[..., None, :], v[..., :, None])[..., 0, 0]
+    if out is None:
+        return dots
+    out[...] = dots
+    return out
+
+
+#: (..., L) by (..., L) -> (...): u . v along the last axis, each as np.vdot / ndarray.dot gives
+#: it (numpy's vecdot is the same BLAS dot, row by row)
+_dots = getattr(np, "vecdot", _matmul_dots)
+
+
+def _row_sum(x: np.ndarray) -> np.ndarray:
+    """x.sum(axis=1) of (A, M, 2): numpy adds the rows in order, as here for M <= 4."""
+    size = x.shape[1]
+    if size > 4:
+        return _add(x, 1)
+    total = x[:, 0]
+    for j in range(1, size):
+        total = total + x[:, j]
+    return total
+
+
+def _groups(rows: np.ndarray) -> list[tuple[int, slice]]:
+    """(m, the problems with m rows) for every m in ``rows``, sorted: runs of the same m."""
+    if rows[0] == rows[-1]:
+        return [(int(rows[0]), slice(0, len(rows)))]
+    edges = [0, *((rows[1:] != rows[:-1]).nonzero()[0] + 1).tolist(), len(rows)]
+    return [(int(rows[a]), slice(a, b)) for a, b in zip(edges[:-1], edges[1:], strict=False)]
+
+
+def _ik_batch(start: np.ndarray, rows: np.ndarray, fixed_sum: np.ndarray, n: np.ndarray,
+              want: np.ndarray, post: np.ndarray, w2: np.ndarray, b2s: np.ndarray,
+              scalar: np.ndarray, tolerance_m: float, max_iterations: int, alpha: float
+              ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:  # fmt: skip
+    """The damped least squares of :func:`ik_solve` on A problems laid out in arrays; returns
+    (x (A, M, 2), centroid error (A,), iterations (A,), converged (A,)).
+
+    The problems come in the order of their m (``rows``, non-decreasing).
+    start, post : (A, M, 2) x0 and the postural targets of problem a in rows [0, rows[a]), zero
+    below; fixed_sum : (A, 2) the sum of the fixed agents; n : (A,) all agents; want : (A, 2)
+    c_d; w2 : (A,) w^2; b2s : (A, M, 1) beta_j^2, zero below the rows; scalar : (A,) whether
+    the problem's beta is one number (D^-1's sum is then m / (w^2 + beta^2), else summed).
+
+    Every step runs over the problems still running at once, with ik_solve's arithmetic
+    operation for operation. The zero rows stay zero (their D^-1 is zero), so that the sums
+    over each problem's agents are numpy's sums of its (m, 2) array (along the rows, in order)
+    with zeros added; the energies, whose comparison decides the line search, are the same
+    dot products as for one problem (BLAS dots of the problem's own 2m numbers: the problems
+    with the same m go together). The residuals e_c, e_x and beta^2 (x0 - x) of an energy are
+    those of the gradient at the same x, and are kept for it. Each problem stops on its own
+    (converged, or ``max_iterations``).
+    """
+    count, size = start.shape[:2]
+    n_k = n.astype(float)[:, None]
+    a_k = (1.0 / (n * n))[:, None]
+    w2_3 = w2[:, None, None]
+    if rows[0] == size:
+        invs = 1.0 / (w2_3 + b2s)  # D^-1
+    else:
+        valid = (np.arange(size)[None, :] < rows[:, None])[:, :, None]
+        invs = np.divide(1.0, w2_3 + b2s, out=np.zeros(b2s.shape), where=valid)
+    groups = _groups(rows)
+    if _all(scalar):
+        denom = 1.0 + a_k * rows[:, None] * invs[:, 0]
+    else:
+        if size <= 2:  # one or two numbers (and zeros): their sum is the same in any order
+            inv_sum = invs[:, 0, 0] if size == 1 else invs[:, 0, 0] + invs[:, 1, 0]
+        else:
+            inv_sum = np.empty(count)
+            for m, which in groups:  # as numpy sums one problem's (m, 1) array
+                inv_sum[which] = _add(invs[which, :m, 0], 1)
+        denom = 1.0 + a_k[:, 0] * inv_sum
+        if _any(scalar):
+            denom = np.where(scalar, 1.0 + a_k[:, 0] * rows * invs[:, 0, 0], denom)
+        denom = denom[:, None]
+    # the problems' constants, of the problems in ``live`` (gathered when it shrinks)
+    const = (rows, want, fixed_sum, n_k, post, start, b2s, w2, w2_3, invs, a_k, denom)
+
+    def buffers(k: int, groups: list) -> tuple:
+        """Room for the residuals of k problems, W = (e_x, beta^2 (x0 - x), x0 - x) (zero to
+        start with), the factors of the energies' two dots being W[:2] and W[::2], and for
+        the dots; the views of each run of m."""
+        w, dots = np.zeros((3, k, size, 2)), np.empty((2, k))
+        flat = w.reshape(3, k, -1)
+        parts = [(flat[:2, sub, : 2 * m], flat[::2, sub, : 2 * m], dots[:, sub])
+                 for m, sub in groups]  # fmt: skip
+        return w[0], w[1], w[2], dots[0], dots[1], parts
+
+    def evaluate(x: np.ndarray, c: tuple, room: tuple, first: bool = False) -> tuple:
+        """E(x) of the problems c, |e_c|^2, and the residuals e_c, e_x and beta^2 (x0 - x)
+        (views of ``room``, the problems' :func:`buffers`; ``first``: x = x0, where x0 - x
+        and beta^2 (x0 - x) are +0 as the buffers start)."""
+        _, want, fixed, n_, post, start, b2, w2, *_ = c
+        e_x, pulled, back, postural, damping, parts = room
+        e_c = want - (_row_sum(x) + fixed) / n_
+        np.subtract(post, x, out=e_x)
+        if not first:  # the dot of (x - x0) with beta^2 (x - x0), signs and all
+            np.subtract(start, x, out=back)
+            np.multiply(b2, back, out=pulled)
+        for a, b, out in parts:
+            _dots(a, b, out=out)
+        centroid = _dots(e_c, e_c)
+        energy = centroid + w2 * postural
+        energy += damping
+        return energy, centroid, e_c, e_x, pulled
+
+    room = buffers(count, groups)
+    e_now, centroid, e_c, e_x, pulled = evaluate(start, const, room, first=True)
     iterations = np.zeros(count, int)
     converged = np.zeros(count, bool)
-    running = np.ones(count, bool)
-    while running.any():  # over the problems still running only
-        live = np.flatnonzero(running)
-        iterations[live] += 1
-        x_l = x[live]
-        e_c = want[live] - (row_sum(x_l, live) + fixed_sum[live]) / n_k[live]
+    error2 = np.empty(count)  # |e_c|^2 at the end
+    live, c, x, x_l, it = np.arange(count), const, start, start, 0
+    while True:  # over the problems still running (``live``), all at the same iteration
+        it += 1
+        rows_l, _, _, n_l, _, _, _, _, w2_l, invs_l, a_l, denom_l = c
         # J'e_c + w^2 e_x + beta^2 (x0 - x)
-        g = ((e_c / n_k[live])[:, None, :] + w2_k[live, None, None] * (post[live] - x_l)
-             + b2s[live] * (start[live] - x_l))  # fmt: skip
-        dg = invs[live] * g
-        dx = dg - invs[live] * (a_k[live] * row_sum(dg, live) / denom_k[live])[:, None, :]
-        step = np.full(len(live), float(alpha))
-        trial, e_trial = x_l.copy(), e_now[live]
-        searching = np.ones(len(live), bool)
-        while searching.any():
-            now = np.flatnonzero(searching)
-            trial[now] = x_l[now] + step[now, None, None] * dx[now]
-            e_trial[now] = energies(trial[now], live[now])
-            done = (e_trial[now] <= e_now[live[now]]) | (step[now] < 1e-6)
-            step[now[~done]] *= 0.5
-            searching[now[done]] = False
-        moved = np.max(np.abs(trial - x_l), axis=(1, 2))
-        x[live], e_now[live] = trial, e_trial
-        stop = moved < tolerance_m
-        converged[live[stop]] = True
-        running[live[stop | (iterations[live] >= max_iterations)]] = False
-    e_c = want - (row_sum(x, every) + fixed_sum) / n_k
-    return [IkResult(x=x[k, : rows[k]].copy(), centroid_error_m=float(np.linalg.norm(e_c[k])),
-                     iterations=int(iterations[k]), converged=bool(converged[k]))
-            for k in range(count)]  # fmt: skip
+        g = (e_c / n_l)[:, None, :] + w2_l * e_x
+        g += pulled
+        dg = invs_l * g
+        dx = dg - invs_l * (a_l * _row_sum(dg) / denom_l)[:, None, :]
+        trial = x_l + dx if alpha == 1.0 else x_l + float(alpha) * dx  # 1.0 dx is dx
+        e_trial, centroid, e_c, e_x, pulled = evaluate(trial, c, room)
+        if alpha >= 1e-6 and not _all(e_trial <= e_now):
+            # backtracking: the step halved while the energy grows
+            searching = ~(e_trial <= e_now)
+            step = np.full(len(live), float(alpha))
+            while _any(searching):
+                now = searching.nonzero()[0]
+                step[now] *= 0.5
+                trial[now] = x_l[now] + step[now, None, None] * dx[now]
+                sub = _groups(rows_l[now])
+                (e_trial[now], centroid[now], e_c[now], e_x[now],
+                 pulled[now]) = evaluate(trial[now], tuple(v[now] for v in c),
+                                         buffers(len(now), sub))  # fmt: skip
+                done = (e_trial[now] <= e_now[now]) | (step[now] < 1e-6)
+                searching[now[done]] = False
+        if len(live) == count:
+            x = trial
+        else:
+            x[live] = trial
+        stop = _max(np.abs(trial - x_l).reshape(len(trial), -1), 1) < tolerance_m
+        if it >= max_iterations or _all(stop):
+            iterations[live], converged[live], error2[live] = it, stop, centroid
+            break
+        if not _any(stop):
+            x_l, e_now = trial, e_trial
+            continue
+        ended = live[stop]
+        iterations[ended], converged[ended], error2[ended] = it, True, centroid[stop]
+        keep = (~stop).nonzero()[0]
+        live, c = live[keep], tuple(v[keep] for v in c)
+        groups = _groups(c[0])
+        room = buffers(len(keep), groups)
+        x_l, e_now = trial[keep], e_trial[keep]
+        e_c, e_x, pulled = e_c[keep], e_x[keep], pulled[keep]
+    return x, np.sqrt(error2), iterations, converged
 
 
 @dataclass(frozen=True)
@@ -429,6 +595,8 @@ class Guidance:
     _landed: np.ndarray | None = None
     _gains: dict[float, np.ndarray] = field(default_factory=dict)
     _K_inf: dict[float, np.ndarray] = field(default_factory=dict)
+    #: the Riccati P after the last gain of each table in _gains
+    _last_P: dict[float, np.ndarray] = field(default_factory=dict)
 
     def gain(self, steps_to_go: int, share: float = 1.0) -> np.ndarray:
         """The gain with ``steps_to_go`` inputs left (0 or "infinite" horizon: steady state) for
@@ -441,9 +609,25 @@ class Guidance:
             return self._K_inf[key]
         gains = self._gains.get(key)
         if gains is None or len(gains) < steps_to_go:
-            size = max(steps_to_go, 2 * (0 if gains is None else len(gains)), 64)
-            gains = self._gains[key] = finite_horizon_gains(cfg.dt * share, cfg.S, cfg.R, size)
+            # the table grows (doubling) by going on with the recursion from its last P
+            have = 0 if gains is None else len(gains)
+            size = max(steps_to_go, 2 * have, 64)
+            last = self._last_P.get(key)
+            last = cfg.S if last is None else last
+            more, self._last_P[key] = _riccati(cfg.dt * share, cfg.S, cfg.R, last, size - have)
+            gains = self._gains[key] = more if gains is None else np.concatenate([gains, more])
         return gains[steps_to_go - 1]
+
+    def _gains_for(self, share: float, steps_to_go: np.ndarray) -> np.ndarray:
+        """(k, 2, 2): the gains :meth:`gain` gives at this share for each of ``steps_to_go``
+        (all the steady-state one with the infinite horizon)."""
+        if self.cfg.horizon == "infinite":
+            return np.broadcast_to(self.gain(0, share), (len(steps_to_go), 2, 2))
+        table, top = self._gains.get(round(float(share), 12)), int(_max(steps_to_go))
+        if table is None or len(table) < top:
+            self.gain(top, share)  # the table far enough
+            table = self._gains[round(float(share), 12)]
+        return table[steps_to_go - 1]
 
     def _remember_landed(self, mean: np.ndarray, known: np.ndarray, cov: np.ndarray | None
                          ) -> None:  # fmt: skip
@@ -453,11 +637,100 @@ class Guidance:
             self._landed = np.zeros((n, n), bool)
             self._landed_xy = np.zeros((n, n, 2))
         model = self.cfg.model
-        down = known & believed_landed(mean[:, :, 2], cov, model.landed_altitude_m, model.kappa)
-        np.fill_diagonal(down, False)
-        self._landed |= down
         assert self._landed_xy is not None
-        self._landed_xy[down] = mean[down][:, :2]
+        # few beliefs (an eighth of N^2 or less) in a swarm of some tens: those only (the
+        # gathers cost more than they save in a small swarm)
+        if cov is not None and n >= 32 and 8 * int(_add(known, None)) < n * n:
+            i, j = known.nonzero()
+            down = believed_landed(mean[i, j, 2], cov[i, j], model.landed_altitude_m, model.kappa)
+            down &= i != j  # not oneself
+            if _any(down):
+                i, j = i[down], j[down]
+                self._landed[i, j] = True
+                self._landed_xy[i, j] = mean[i, j, :2]
+            return
+        down = known & believed_landed(mean[:, :, 2], cov, model.landed_altitude_m, model.kappa)
+        down.flat[:: n + 1] = False  # not oneself
+        if _any(down, None):
+            self._landed |= down
+            self._landed_xy[down] = mean[down][:, :2]
+
+    def _inverse_kinematics(self, t_s: float, ids: np.ndarray, mean: np.ndarray, xy: np.ndarray,
+                            seen_count: np.ndarray, movable: np.ndarray, movable_count: np.ndarray,
+                            off: np.ndarray, c_d: np.ndarray, target: np.ndarray,
+                            any_landed: bool, out: tuple[np.ndarray, ...]) -> None:  # fmt: skip
+        """The IK of the guided agents ``ids`` (rows of movable, ..., columns of xy; ``off`` =
+        c - target; ``any_landed``: whether they have seen an agent land): their goals (own new
+        positions), postural weights, iterations and centroid errors, written in the rows
+        ``ids`` of the arrays ``out``.
+
+        Agent i's problem is :func:`ik_solve`'s with x0 its movable columns in order and the
+        seen landed ones fixed, laid out as :func:`ik_solves` lays it out (rows [0, m), zeros
+        below; the problems in the order of their m) and solved by :func:`_ik_batch`.
+        """
+        cfg = self.cfg
+        count = len(ids)
+        order = movable_count.argsort(kind="stable")  # problem j is agent ids[order[j]]
+        agent, rows = ids[order], movable_count[order]
+        size = int(rows[-1])
+        # the movable columns of every problem, in order: (problem, column) row-major
+        r, col = movable[order].nonzero()
+        pos = np.arange(len(r)) - (rows.cumsum() - rows)[r]  # the row in its problem
+        mine = col == agent[r]
+        me = pos[mine]  # each problem's own row (one each, in problem order, if it knows itself)
+        if len(me) != count:  # at most one own row per problem
+            raise ValueError("an agent guided by the IK must know itself")
+        start = np.zeros((count, size, 2))
+        start[r, pos] = xy[col, order[r]]
+        if not any_landed:  # nothing fixed
+            fixed_sum = np.zeros((count, 2))
+        else:  # the seen landed agents, in order (xy is 0 where not seen)
+            fixed, kept = np.empty((len(xy), count, 2)), movable[order].T
+            xy_o = xy[:, order]
+            fixed[:, :, 0] = np.where(kept, 0.0, xy_o[:, :, 0])
+            fixed[:, :, 1] = np.where(kept, 0.0, xy_o[:, :, 1])
+            fixed_sum = _add(fixed, 0)
+        c_d = c_d[order]
+        post = np.zeros((count, size, 2))
+        post[r, pos] = target if cfg.postural_target == "target" else c_d[r]
+        distance = np.sqrt(_dots(off, off))[order]  # what np.linalg.norm(c - target) gives
+        if cfg.postural_schedule == "distance":
+            w = cfg.postural_weight * np.array(
+                [math.exp(v) for v in (-np.maximum(distance, 0.0) / cfg.postural_distance_m
+                                       ).tolist()])  # fmt: skip
+        else:
+            w = np.array([postural_weight(cfg.postural_schedule, cfg.postural_weight, d,
+                                          cfg.postural_distance_m, t_s - self._opened_s[i],
+                                          cfg.postural_rate_per_s)
+                          for d, i in zip(distance.tolist(), agent.tolist(), strict=True)])
+        b2s = np.zeros((count, size, 1))
+        if cfg.ik_share == "time-to-ground":
+            # each agent's share of the correction in proportion to its time left; the mean
+            # time left summed as numpy sums each agent's own (m,) array
+            z = np.maximum(mean[agent[r], col, 2], 0.0)
+            t_valid = np.maximum(z / cfg.model.sink_open_mps, cfg.dt)
+            if size <= 2:  # one or two numbers: their sum is the same in any order
+                total = np.bincount(r, t_valid, count)
+                beta = cfg.damping * np.sqrt((total / rows)[r] / t_valid)
+                b2s[r, pos, 0] = beta * beta
+            else:
+                t_left = np.zeros((count, size))
+                t_left[r, pos] = t_valid
+                for m, which in _groups(rows):  # the problems of the same m together
+                    t_m = t_left[which, :m]
+                    beta = cfg.damping * np.sqrt(_add(t_m, 1)[:, None] / m / t_m)
+                    b2s[which, :m, 0] = beta * beta
+            scalar = np.zeros(count, bool)
+        else:
+            b2s[r, pos] = float(cfg.damping) ** 2
+            scalar = np.ones(count, bool)
+        x, error, iterations, _ = _ik_batch(
+            start, rows, fixed_sum, seen_count[order], c_d, post, w * w, b2s, scalar,
+            cfg.ik_tolerance_m, cfg.ik_max_iterations, 1.0,
+        )  # fmt: skip
+        goals, weight, its, ik_err = out
+        goals[agent], weight[agent], its[agent], ik_err[agent] = (
+            x[np.arange(count), me], w, iterations, error)  # fmt: skip
 
     def step(self, t_s: float, inputs: GuidanceInputs) -> GuidanceOutput:
         """Goals for the next step, at time ``t_s`` (the inputs: :class:`controllers.signals.
@@ -474,77 +747,94 @@ class Guidance:
         n = len(phase)
         if beliefs.n != n:
             raise ValueError(f"beliefs of {beliefs.n} agents for {n} phases")
-        own = np.einsum("iik->ik", mean)
+        own = mean.diagonal(0, 0, 1).T  # (N, 3): each agent's belief of itself
         self._remember_landed(mean, known, cov)
         assert self._landed is not None and self._landed_xy is not None
         target = np.asarray(cfg.target_xy, float)
+        guided = phase == 2
+        ids = guided.nonzero()[0]
+        count = len(ids)
+        every = count == n
         goals = own[:, :2].copy()
-        centroid, desired, u = goals.copy(), goals.copy(), np.zeros((n, 2))
-        gain = np.zeros(n)
         horizon = np.zeros(n, int)
         weight, ik_err = np.zeros(n), np.zeros(n)
         iterations = np.zeros(n, int)
-        shares = np.ones(n)
-        guided = np.asarray(phase) == 2
-        sink = np.broadcast_to(
-            cfg.model.sink_open_mps if sink_mps is None else np.asarray(sink_mps, float), (n,)
-        )
-        # the goal stays clear of the landed canopies by the wind's push too, so that an agent
-        # holding its goal is not parked on the avoidance's keep-out boundary
-        clearance = cfg.landed_clearance_m + cfg.landed_push_m
-        clear = cfg.landed_clearance_m > 0
-        #: the IK problems: (agent, x0, fixed, c_d, postural, w, beta, its row, landed spots)
-        problems: list[tuple] = []
-        for i in np.flatnonzero(guided):
-            self._opened_s.setdefault(int(i), t_s)
-            seen = np.flatnonzero(known[i] | self._landed[i])
-            xy = np.where(known[i, seen, None], mean[i, seen, :2], self._landed_xy[i, seen])
-            landed = self._landed[i, seen]
-            c = xy.sum(axis=0) / len(xy)
-            centroid[i] = c
+        if not every:  # the rows of the agents not guided
+            centroid, desired, u = goals.copy(), goals.copy(), np.zeros((n, 2))
+            gain, shares = np.zeros(n), np.ones(n)
+        if count:
+            for i in ids.tolist():
+                self._opened_s.setdefault(i, t_s)
+            # every guided agent's row of the swarm, over all N columns: who it has seen
+            # (known, or seen land), who is landed and who moves, and where: xy[j, k], agent
+            # j as guided agent k believes it (zero where not seen: the landed memory is zero
+            # where nothing landed), so that the sums over the agents an agent has seen are
+            # a reduction over the first axis, numpy's sum of the agent's rows in order
+            sel = slice(None) if every else ids
+            landed = self._landed[sel]
+            known_t, mean_t = known[sel].T, mean[sel].transpose(1, 0, 2)
+            landed_t = self._landed_xy[sel].transpose(1, 0, 2)
+            xy = np.empty((n, count, 2))  # built coordinate by coordinate: faster
+            xy[:, :, 0] = np.where(known_t, mean_t[:, :, 0], landed_t[:, :, 0])
+            xy[:, :, 1] = np.where(known_t, mean_t[:, :, 1], landed_t[:, :, 1])
+            seen = known[sel] | landed
+            any_landed = bool(_any(landed, None))
+            movable = seen & ~landed if any_landed else seen  # never landed in one's own row
+            seen_count = _add(seen, 1)
+            movable_count = _add(movable, 1) if any_landed else seen_count
+            c = _add(xy, 0) / seen_count[:, None]  # numpy's row order, zeros added
             if cfg.horizon == "to-ground":
-                rate = max(float(sink[i]), 1e-3)
-                horizon[i] = max(1, math.ceil(max(own[i, 2], 0.0) / (rate * cfg.dt) - 1e-9))
-            movable = ~landed
-            movable[seen == i] = True
-            share = 1.0 if cfg.mode == "direct" else int(movable.sum()) / len(seen)
-            shares[i] = share
-            K = self.gain(int(horizon[i]), share)
-            gain[i] = K[0, 0]
-            u[i] = -K @ (c - target)
-            c_d = c + cfg.dt * share * u[i]
-            desired[i] = c_d
-            if cfg.mode == "direct":
-                goals[i] = target
-            elif cfg.mode == "same":
-                goals[i] = own[i, :2] + cfg.dt * u[i]
+                sink = cfg.model.sink_open_mps if sink_mps is None else np.asarray(sink_mps, float)
+                if getattr(sink, "ndim", 0):
+                    sink = (sink if sink.shape == (n,) else np.broadcast_to(sink, (n,)))[sel]
+                rate = np.maximum(sink, 1e-3)
+                steps = np.ceil(np.maximum(own[sel, 2], 0.0) / (rate * cfg.dt) - 1e-9)
+                if not _all(np.isfinite(steps)):
+                    raise ValueError("the time to the ground must be finite")
+                horizon[sel] = np.maximum(steps, 1.0)
+            if cfg.mode == "direct" or not any_landed:
+                share, values = np.ones(count), [1.0]  # m / n = 1.0 exactly when none landed
             else:
-                x0, fixed = xy[movable], xy[~movable]
-                post = target if cfg.postural_target == "target" else c_d
-                w = postural_weight(
-                    cfg.postural_schedule, cfg.postural_weight, float(np.linalg.norm(c - target)),
-                    cfg.postural_distance_m, t_s - self._opened_s[int(i)], cfg.postural_rate_per_s,
-                )  # fmt: skip
-                beta = cfg.damping
-                if cfg.ik_share == "time-to-ground":
-                    # each agent's share of the correction in proportion to its time left
-                    z = np.maximum(mean[i, seen[movable], 2], 0.0)
-                    t_left = np.maximum(z / cfg.model.sink_open_mps, cfg.dt)
-                    beta = cfg.damping * np.sqrt(t_left.sum() / len(t_left) / t_left)
-                problems.append((int(i), x0, fixed, c_d, post, w, beta,
-                                 int(np.flatnonzero(seen[movable] == i)[0]),
-                                 xy[landed] if clear and landed.any() else None))  # fmt: skip
-                continue
-            if clear and landed.any():
-                goals[i] = keep_clear(goals[i], own[i, :2], xy[landed], clearance)
-        if problems:  # the inverse kinematics of every agent at once
-            columns = [list(column) for column in zip(*problems, strict=True)]
-            results = ik_solves(*columns[1:7], cfg.ik_tolerance_m, cfg.ik_max_iterations)
-            for (i, _, _, _, _, w, _, me, spots), res in zip(problems, results, strict=True):
-                goals[i] = res.x[me]
-                weight[i], iterations[i], ik_err[i] = w, res.iterations, res.centroid_error_m
-                if spots is not None:
-                    goals[i] = keep_clear(goals[i], own[i, :2], spots, clearance)
+                share = movable_count / seen_count
+                values = np.unique(share).tolist()
+            if len(values) == 1:  # the gains per share, all steps to go at once
+                K = self._gains_for(values[0], horizon[sel])
+            else:
+                K = np.empty((count, 2, 2))
+                for value in values:
+                    rows = share == value
+                    K[rows] = self._gains_for(value, horizon[sel][rows])
+            off = c - target
+            u_c = np.matmul(-K, off[:, :, None]).reshape(count, 2)  # what -K @ (c - target) gives
+            # c + dt share u (dt 1.0 = dt: the same numbers when no one landed)
+            c_d = c + (cfg.dt * u_c if len(values) == 1 and values[0] == 1.0
+                       else (cfg.dt * share)[:, None] * u_c)  # fmt: skip
+            if every:
+                centroid, desired, u, gain, shares = c, c_d, u_c, K[:, 0, 0].copy(), share
+            else:
+                centroid[sel], desired[sel], u[sel], gain[sel], shares[sel] = (
+                    c, c_d, u_c, K[:, 0, 0], share)  # fmt: skip
+            if cfg.mode == "direct":
+                goals[sel] = target
+            elif cfg.mode == "same":
+                goals[sel] = own[sel, :2] + cfg.dt * u_c
+            else:
+                self._inverse_kinematics(t_s, ids, mean, xy, seen_count, movable, movable_count,
+                                         off, c_d, target, any_landed,
+                                         (goals, weight, iterations, ik_err))  # fmt: skip
+            if cfg.landed_clearance_m > 0 and any_landed:
+                # the goal stays clear of the landed canopies by the wind's push too, so that
+                # an agent holding its goal is not parked on the avoidance's keep-out boundary
+                clearance = cfg.landed_clearance_m + cfg.landed_push_m
+                d = goals[sel][None, :, :] - xy
+                r2 = np.where(landed.T, d[:, :, 0] * d[:, :, 0] + d[:, :, 1] * d[:, :, 1], np.inf)
+                # keep_clear returns the goal unchanged when it is in no disc
+                for k in (np.minimum.reduce(r2, 0) < clearance * clearance).nonzero()[0].tolist():
+                    i = int(ids[k])
+                    goals[i] = keep_clear(goals[i], own[i, :2], xy[landed[k], k], clearance)
+        elif every:  # no agent at all
+            centroid, desired, u = goals.copy(), goals.copy(), np.zeros((n, 2))
+            gain, shares = np.zeros(n), np.ones(n)
         return GuidanceOutput(mode=cfg.mode, goals=goals, centroid=centroid,
                               desired_centroid=desired, input=u, gain=gain,
                               horizon_steps=horizon, weight=weight, iterations=iterations,
