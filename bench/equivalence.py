@@ -9,9 +9,10 @@ it is, and with the oracles of ``tests/controllers/oracle_*.py`` (the avoidance'
 guidance's code before issue 16's batching, kept verbatim) switched in by monkeypatching, as
 ``bench/scale.py --oracle`` does. The oracle avoidance predates the escape at full rate
 (``avoidance.escape_turn``, issue 17), so both fly with ``avoidance.escape_turn=false`` (with
-``--escape`` they keep the default, and the runs with an emergency differ by design). It prints per seed whether the two runs' metrics are
-bit-identical, then per metric the two means, the Kolmogorov–Smirnov and Mann–Whitney U
-p-values (scipy.stats; identical samples give p = 1), and the largest per-seed difference.
+``--escape`` they keep the default, and the runs with an emergency differ by design). It prints
+per seed whether the two runs' metrics are bit-identical, then per metric the two means, the
+Kolmogorov–Smirnov and Mann–Whitney U p-values (scipy.stats; identical samples give p = 1),
+and the largest per-seed difference.
 One step of every batched block is checked against its oracle within 1e-9 m by the tests
 (``tests/controllers/test_batched_*.py``); whole runs may part ways through rounding at a
 discrete decision, which this measures.
