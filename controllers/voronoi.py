@@ -308,6 +308,110 @@ def _clip(vertices: np.ndarray, normal: np.ndarray, offset: float) -> np.ndarray
     return out.reshape(-1, 2)[keep.ravel()]
 
 
+def _clip_all(vertices: np.ndarray, length: np.ndarray, normal: np.ndarray,
+              offset: np.ndarray) -> tuple[np.ndarray, np.ndarray]:  # fmt: skip
+    """A convex polygons at once, each clipped to its half-plane {q : normal[a]·q ≤ offset[a]}:
+    row a of ``vertices`` (A, M, 2) holds polygon a's ``length[a]`` vertices counter-clockwise
+    (the rest is padding). Returns the clipped polygons the same way, (A, M', 2) and (A,).
+
+    Row a is what :func:`_clip` makes of ``vertices[a, :length[a]]``, to the bit and in the same
+    order: the products are one BLAS matrix-vector product per row (a stacked matmul), as
+    ``vertices @ normal`` for one polygon (each product row depends on its own vertex only, not
+    on the padding); the crossing points are the same elementwise operations, made on every
+    edge and kept on the crossing ones (the others may divide by zero: call it under
+    ``np.errstate(divide="ignore", invalid="ignore")``)."""
+    n_poly, m = vertices.shape[:2]
+    if m == 0:
+        return vertices, length
+    s = np.matmul(vertices, normal[:, :, None]).reshape(n_poly, m)
+    s -= offset[:, None]
+    # the next vertex on the ring, as a flat index: i + 1, and 0 after the last (padding: any)
+    start = np.arange(0, n_poly * m, m)
+    nxt = np.arange(1, n_poly * m + 1)
+    nxt[start + np.maximum(length, 1) - 1] = start
+    nxt = nxt.reshape(n_poly, m)
+    inside = s <= 0.0
+    inside &= np.arange(m) < length[:, None]  # padding: outside, and its next vertex too
+    kept = np.empty((n_poly, m, 2), bool)  # the vertex, then the cut on the edge to the next
+    kept[:, :, 0] = inside
+    np.not_equal(inside, inside.take(nxt, mode="clip"), out=kept[:, :, 1])
+    kept[:, -1, 1] &= length == m  # the padding's last edge, to the next row
+    t = s / (s - s.take(nxt, mode="clip"))
+    both = np.empty((n_poly, m, 2, 2))
+    both[:, :, 0] = vertices
+    np.add(vertices, t[:, :, None] * (vertices.reshape(-1, 2).take(nxt, axis=0, mode="clip")
+                                      - vertices), out=both[:, :, 1])  # fmt: skip
+    # compacted row by row, in order: the kept ones to their rank, the others past the end
+    kept = kept.reshape(n_poly, 2 * m)
+    rank = np.cumsum(kept, axis=1)
+    new_length = rank[:, -1]
+    m_new = int(new_length.max())
+    if m_new == 0:
+        return np.zeros((n_poly, 0, 2)), new_length
+    clipped = np.zeros((n_poly * m_new + 1, 2))
+    dest = rank + np.arange(-1, n_poly * m_new - 1, m_new)[:, None]
+    dest[~kept] = n_poly * m_new
+    clipped[dest.reshape(-1)] = both.reshape(-1, 2)
+    return clipped[:-1].reshape(n_poly, m_new, 2), new_length
+
+
+def _clipped_discs(centre: np.ndarray, radius: np.ndarray, blocked: np.ndarray,
+                   owner: np.ndarray, cutting: np.ndarray, normal: np.ndarray,
+                   offset: np.ndarray, circle: np.ndarray) -> list[Polygon | None]:  # fmt: skip
+    """Every agent's cell polygon (None: blocked, or clipped to less than a triangle or to no
+    area): the disc ``circle * radius[a]`` clipped by the half-planes {q : normal[m]·q ≤
+    offset[m]} of its ``cutting`` pairs m (``owner[m] = a``), in the pairs' order, then moved to
+    ``centre[a]``. The agents are clipped together, the k-th half-plane of all those that have
+    one at once (:func:`_clip_all`; the agents sorted by their number of half-planes, so that
+    those still cutting are the first rows); the polygons are made at once."""
+    polygons: list[Polygon | None] = [None] * len(centre)
+    free = np.flatnonzero(~blocked)
+    if not len(free):
+        return polygons
+    cuts = np.flatnonzero(cutting)  # grouped by owner, in the pairs' order within each
+    n_cuts = np.bincount(owner[cuts], minlength=len(centre))
+    first = np.cumsum(n_cuts) - n_cuts  # where each agent's half-planes start in ``cuts``
+    agents = free[np.argsort(-n_cuts[free], kind="stable")]  # the most half-planes first
+    n_cuts = n_cuts[agents]
+    # every agent's polygon, padded; a clipping adds one vertex at most, the ring's end one more
+    m = len(circle)
+    rings = np.zeros((len(agents), m + int(n_cuts[0]) + 1, 2))
+    np.multiply(circle, radius[agents, None, None], out=rings[:, :m])
+    length = np.full(len(agents), m)
+    rows = int(np.count_nonzero(n_cuts))
+    if rows:
+        first = first[agents[:rows]]
+        vertices, clipped = rings[:rows, :m], length[:rows]
+        k = 0
+        with np.errstate(divide="ignore", invalid="ignore"):
+            while rows:
+                pair = cuts[first[:rows] + k]
+                vertices, clipped = _clip_all(vertices, clipped, normal[pair], offset[pair])
+                k += 1
+                done, rows = rows, int(np.count_nonzero(n_cuts[:rows] > k))
+                rings[rows:done, : vertices.shape[1]] = vertices[rows:]
+                length[rows:done] = clipped[rows:]
+                vertices, clipped = vertices[:rows], clipped[:rows]
+    # moved to the centres and closed as shapely.linearrings closes them (the first vertex
+    # repeated at the end, unless the ring is closed already and not a triangle); less than a
+    # triangle: no polygon
+    rings += centre[agents, None, :]
+    each = np.arange(len(agents))
+    rings[each, length] = rings[:, 0]
+    length += (length == 3) | (rings[each, np.maximum(length - 1, 0)] != rings[:, 0]).any(axis=1)
+    length[length < 4] = 0
+    made_ = length > 0
+    ends = np.cumsum(length[made_])
+    made = shapely.from_ragged_array(
+        shapely.GeometryType.POLYGON, rings[np.arange(rings.shape[1]) < length[:, None]],
+        (np.concatenate(([0], ends)), np.arange(len(ends) + 1)))  # fmt: skip
+    for a, polygon, area in zip(agents[made_].tolist(), made.tolist(),
+                                shapely.area(made).tolist(), strict=True):  # fmt: skip
+        if area > 0.0:
+            polygons[a] = polygon
+    return polygons
+
+
 def _cell_from_candidates(
     p_i: np.ndarray,
     cov_ii: np.ndarray,
@@ -410,45 +514,34 @@ def _cells_from_candidates(
         offset = np.where(landed, body, offset)
         generators = np.where(landed[:, None], p_i[owner, :2] - 2.0 * offset[:, None] * u,
                               generators)  # fmt: skip
-    bounds = np.searchsorted(owner, np.arange(n_agents + 1)).tolist()
     blocked = collapsed | (np.bincount(owner[keep & (d <= 0.0)], minlength=n_agents) > 0)
-    cutting = keep & (offset < r_s[owner])
-    normals = -u
-    rings: list[np.ndarray] = []
-    ringed: list[int] = []
-    for a in np.flatnonzero(~blocked).tolist():
-        vertices = circle * r_s[a]
-        for k in (bounds[a] + np.flatnonzero(cutting[bounds[a] : bounds[a + 1]])).tolist():
-            vertices = _clip(vertices, normals[k], offset[k])
-        if len(vertices) >= 3:
-            rings.append(vertices + p_i[a, :2])
-            ringed.append(a)
-    polygons: list[Polygon | None] = [None] * n_agents
-    if rings:
-        made = shapely.polygons(shapely.linearrings(
-            np.concatenate(rings), indices=np.repeat(np.arange(len(rings)),
-                                                     [len(r) for r in rings])))  # fmt: skip
-        for a, polygon, area in zip(ringed, made.tolist(), shapely.area(made).tolist(),
-                                    strict=True):  # fmt: skip
-            if area > 0.0:
-                polygons[a] = polygon
+    cutting = keep & (offset < r_s[owner]) & ~blocked[owner]
+    polygons = _clipped_discs(p_i[:, :2], r_s, blocked, owner, cutting, -u, offset, circle)
 
+    # the cells: every agent's share of the pairs' lists, by slicing lists made at once
+    ends = np.cumsum(np.bincount(owner[keep], minlength=n_agents)).tolist()
+    near_ends = np.cumsum(np.bincount(owner[near], minlength=n_agents)).tolist()
+    inside_ends = np.cumsum(np.bincount(owner[inside], minlength=n_agents)).tolist()
+    neighbours, near_all, inside_all = idx[keep].tolist(), idx[near].tolist(), idx[inside].tolist()
+    depth = (-gap[inside]).tolist() if gap is not None else []
+    kept_generators = generators[keep]
     out = []
     z_min, r_s, delta_i = z_min.tolist(), r_s.tolist(), delta_i.tolist()
+    lo = near_lo = inside_lo = 0
     for a in range(n_agents):
-        lo, hi = bounds[a], bounds[a + 1]
-        mine, keep_a, inside_a = idx[lo:hi], keep[lo:hi], inside[lo:hi]
+        hi, near_hi, inside_hi = ends[a], near_ends[a], inside_ends[a]
         out.append(Cell(
             polygon=polygons[a],
             z_min=z_min[a],
-            neighbours=mine[keep_a].tolist(),
-            near=mine[near[lo:hi]].tolist(),
-            inside=mine[inside_a].tolist(),
-            inside_depth=(-gap[lo:hi][inside_a]).tolist() if inside_a.any() else [],
+            neighbours=neighbours[lo:hi],
+            near=near_all[near_lo:near_hi],
+            inside=inside_all[inside_lo:inside_hi],
+            inside_depth=depth[inside_lo:inside_hi],
             sensing_radius=r_s[a],
-            generators=generators[lo:hi][keep_a],
+            generators=kept_generators[lo:hi],
             inflated_radius=delta_i[a],
         ))  # fmt: skip
+        lo, near_lo, inside_lo = hi, near_hi, inside_hi
     return out
 
 
