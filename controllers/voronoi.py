@@ -126,6 +126,7 @@ Ambiguities of the report, and differences from the original code
 
 from __future__ import annotations
 
+import functools
 import math
 import operator
 from dataclasses import dataclass, field, fields
@@ -281,10 +282,14 @@ def believed_landed(z: np.ndarray, cov: np.ndarray | None, altitude_m: float,
     return np.asarray(z) <= limit
 
 
+@functools.lru_cache(maxsize=8)
 def _unit_circle(n: int) -> np.ndarray:
-    """(n, 2) counter-clockwise vertices of the regular n-gon inscribed in the unit circle."""
+    """(n, 2) counter-clockwise vertices of the regular n-gon inscribed in the unit circle
+    (made once per n; read-only)."""
     angle = 2.0 * np.pi * np.arange(n) / n
-    return np.column_stack((np.cos(angle), np.sin(angle)))
+    circle = np.column_stack((np.cos(angle), np.sin(angle)))
+    circle.setflags(write=False)
+    return circle
 
 
 def _clip(vertices: np.ndarray, normal: np.ndarray, offset: float) -> np.ndarray:
@@ -329,30 +334,31 @@ def _clip_all(vertices: np.ndarray, length: np.ndarray, normal: np.ndarray,
     start = np.arange(0, n_poly * m, m)
     nxt = np.arange(1, n_poly * m + 1)
     nxt[start + np.maximum(length, 1) - 1] = start
-    nxt = nxt.reshape(n_poly, m)
     inside = s <= 0.0
     inside &= np.arange(m) < length[:, None]  # padding: outside, and its next vertex too
     kept = np.empty((n_poly, m, 2), bool)  # the vertex, then the cut on the edge to the next
     kept[:, :, 0] = inside
-    np.not_equal(inside, inside.take(nxt, mode="clip"), out=kept[:, :, 1])
+    np.not_equal(inside, inside.take(nxt, mode="clip").reshape(n_poly, m), out=kept[:, :, 1])
     kept[:, -1, 1] &= length == m  # the padding's last edge, to the next row
-    t = s / (s - s.take(nxt, mode="clip"))
-    both = np.empty((n_poly, m, 2, 2))
+    t = s / (s - s.take(nxt, mode="clip").reshape(n_poly, m))
+    both = np.empty((n_poly, m, 2, 2))  # the points moved as complex numbers: 1-d gathers
     both[:, :, 0] = vertices
-    np.add(vertices, t[:, :, None] * (vertices.reshape(-1, 2).take(nxt, axis=0, mode="clip")
-                                      - vertices), out=both[:, :, 1])  # fmt: skip
-    # compacted row by row, in order: the kept ones to their rank, the others past the end
-    kept = kept.reshape(n_poly, 2 * m)
-    rank = np.cumsum(kept, axis=1)
-    new_length = rank[:, -1]
+    np.add(vertices, t[:, :, None] * (_as_points(vertices).take(nxt, mode="clip").view(float)
+                                      .reshape(n_poly, m, 2) - vertices), out=both[:, :, 1])
+    # compacted row by row, in order
+    new_length = np.add.reduce(kept.reshape(n_poly, 2 * m), axis=1)
     m_new = int(new_length.max())
-    if m_new == 0:
-        return np.zeros((n_poly, 0, 2)), new_length
-    clipped = np.zeros((n_poly * m_new + 1, 2))
-    dest = rank + np.arange(-1, n_poly * m_new - 1, m_new)[:, None]
-    dest[~kept] = n_poly * m_new
-    clipped[dest.reshape(-1)] = both.reshape(-1, 2)
-    return clipped[:-1].reshape(n_poly, m_new, 2), new_length
+    clipped = np.zeros((n_poly, m_new, 2))
+    if m_new:
+        _as_points(clipped)[(np.arange(m_new) < new_length[:, None]).reshape(-1)] = (
+            _as_points(both).compress(kept.reshape(-1)))
+    return clipped, new_length
+
+
+def _as_points(xy: np.ndarray) -> np.ndarray:
+    """The points of a C-contiguous (..., 2) float array as a flat complex view (the same
+    memory: a gather or a scatter of points moves both coordinates at once, bit for bit)."""
+    return xy.reshape(-1).view(np.complex128)
 
 
 def _clipped_discs(centre: np.ndarray, radius: np.ndarray, blocked: np.ndarray,
@@ -386,9 +392,13 @@ def _clipped_discs(centre: np.ndarray, radius: np.ndarray, blocked: np.ndarray,
         with np.errstate(divide="ignore", invalid="ignore"):
             while rows:
                 pair = cuts[first[:rows] + k]
-                vertices, clipped = _clip_all(vertices, clipped, normal[pair], offset[pair])
+                vertices, clipped = _clip_all(vertices, clipped, normal.take(pair, axis=0),
+                                              offset.take(pair))  # fmt: skip
                 k += 1
                 done, rows = rows, int(np.count_nonzero(n_cuts[:rows] > k))
+                if vertices.shape[1] >= rings.shape[1]:  # more cuts than half-planes: degenerate
+                    rings = np.concatenate((rings, np.zeros(
+                        (len(rings), vertices.shape[1] + 1 - rings.shape[1], 2))), axis=1)
                 rings[rows:done, : vertices.shape[1]] = vertices[rows:]
                 length[rows:done] = clipped[rows:]
                 vertices, clipped = vertices[:rows], clipped[:rows]
@@ -396,14 +406,17 @@ def _clipped_discs(centre: np.ndarray, radius: np.ndarray, blocked: np.ndarray,
     # repeated at the end, unless the ring is closed already and not a triangle); less than a
     # triangle: no polygon
     rings += centre[agents, None, :]
+    points = _as_points(rings).reshape(rings.shape[:2])
     each = np.arange(len(agents))
-    rings[each, length] = rings[:, 0]
-    length += (length == 3) | (rings[each, np.maximum(length - 1, 0)] != rings[:, 0]).any(axis=1)
+    points[each, length] = points[:, 0]
+    length += (length == 3) | (points[each, np.maximum(length - 1, 0)] != points[:, 0])
     length[length < 4] = 0
     made_ = length > 0
     ends = np.cumsum(length[made_])
     made = shapely.from_ragged_array(
-        shapely.GeometryType.POLYGON, rings[np.arange(rings.shape[1]) < length[:, None]],
+        shapely.GeometryType.POLYGON,
+        points.reshape(-1).compress((np.arange(points.shape[1]) < length[:, None]).reshape(-1))
+        .view(float).reshape(-1, 2),
         (np.concatenate(([0], ends)), np.arange(len(ends) + 1)))  # fmt: skip
     for a, polygon, area in zip(agents[made_].tolist(), made.tolist(),
                                 shapely.area(made).tolist(), strict=True):  # fmt: skip
@@ -443,13 +456,15 @@ def _cells_from_candidates(
     cfg: CellConfig,
     circle: np.ndarray,
     drift_i: np.ndarray,
+    sigma_j: np.ndarray | None = None,
 ) -> list[Cell]:
     """The cells of A agents from their own beliefs, ``p_i`` (A, 3), ``cov_ii`` (A, 3, 3),
     ``s_z_i`` (A,), ``drift_i`` (A,), and the P candidate pairs: agent ``owner[m]`` (sorted)
     about agent ``idx[m]`` (sorted within each owner), ``p_j`` (P, 3), ``cov_j`` (P, 3, 3),
-    ``s_z_j`` (P,). Every step of the module docstring runs over all agents or all pairs at
-    once, as for one agent elementwise; the clipping of each disc by its half-planes stays per
-    agent (a product whose rounding depends on the polygon), the polygons are made at once."""
+    ``s_z_j`` (P,), and optionally ``sigma_j`` = σ_xy(``cov_j``) (P,). Every step of the
+    module docstring runs over all agents or all pairs at once, as for one agent elementwise;
+    the discs are clipped by the k-th half-plane of every agent at once and the polygons made
+    at once (:func:`_clipped_discs`), with the bits of the clipping of one disc at a time."""
     n_agents = len(p_i)
     kappa, eps, push = cfg.kappa, cfg.epsilon, cfg.wind_push_m
     body_i = cfg.body_radius_m + kappa * _sigma_xy(cov_ii)  # (13)
@@ -462,16 +477,18 @@ def _cells_from_candidates(
     r_s = np.where(reaches, np.maximum(eps, shrunk), cfg.sensing_range_m)
 
     # (14) projection of the neighbours toward i by i's uncertainty about them
-    v = p_i[owner, :2] - p_j[:, :2]
+    p_o = p_i.take(owner, axis=0)  # the owner's own belief, per pair
+    v = p_o[:, :2] - p_j[:, :2]
     d = np.hypot(v[:, 0], v[:, 1])
     with np.errstate(divide="ignore", invalid="ignore"):
         u = np.where(d[:, None] > 0.0, v / d[:, None], 0.0)
-    sigma_j = _sigma_xy(cov_j)
+    if sigma_j is None:
+        sigma_j = _sigma_xy(cov_j)
     proj = np.maximum(0.0, np.minimum(d - eps, kappa * sigma_j))
     d_tilde = d - proj
 
     # (18) horizontal and (20) vertical neighbour filters
-    dz = p_i[owner, 2] - p_j[:, 2]
+    dz = p_o[:, 2] - p_j[:, 2]
     sigma_z = sigma_z_i[owner] + _sigma_z(cov_j)
     vertical = np.abs(dz) < (cfg.vertical_range_m + kappa * sigma_z
                              + np.sign(dz) * (s_z_i[owner] - s_z_j))  # fmt: skip
@@ -491,9 +508,11 @@ def _cells_from_candidates(
     floor = z_i - np.maximum(0.0, cfg.vertical_sensing_range_m - kappa * sigma_z_i - push)
     below = keep & (dz >= 0.0)
     pushes = push
+    landed = None
+    if push > 0.0 or cfg.landed_obstacles:
+        landed = believed_landed(p_j[:, 2], cov_j, cfg.landed_altitude_m, kappa)
     if push > 0.0:
-        pushes = push * np.where(
-            believed_landed(p_j[:, 2], cov_j, cfg.landed_altitude_m, kappa), 1.0, 2.0)  # fmt: skip
+        pushes = push * np.where(landed, 1.0, 2.0)
     top = np.full(n_agents, -np.inf)
     np.maximum.at(top, owner[below], (p_j[:, 2] + cfg.body_height_m + kappa * sigma_z
                                       + pushes)[below])  # fmt: skip
@@ -507,12 +526,11 @@ def _cells_from_candidates(
     inside = np.zeros(len(idx), bool)
     gap = None
     if cfg.landed_obstacles and len(idx):
-        landed = believed_landed(p_j[:, 2], cov_j, cfg.landed_altitude_m, kappa)
         gap = d_tilde - delta_i[owner] - cfg.body_radius_m - (cfg.landed_push_m - push)
         body = np.maximum(gap, 0.5 * np.minimum(d_tilde, eps))
         inside = keep & landed & (gap < 0.0)
         offset = np.where(landed, body, offset)
-        generators = np.where(landed[:, None], p_i[owner, :2] - 2.0 * offset[:, None] * u,
+        generators = np.where(landed[:, None], p_o[:, :2] - 2.0 * offset[:, None] * u,
                               generators)  # fmt: skip
     blocked = collapsed | (np.bincount(owner[keep & (d <= 0.0)], minlength=n_agents) > 0)
     cutting = keep & (offset < r_s[owner]) & ~blocked[owner]
@@ -524,7 +542,7 @@ def _cells_from_candidates(
     inside_ends = np.cumsum(np.bincount(owner[inside], minlength=n_agents)).tolist()
     neighbours, near_all, inside_all = idx[keep].tolist(), idx[near].tolist(), idx[inside].tolist()
     depth = (-gap[inside]).tolist() if gap is not None else []
-    kept_generators = generators[keep]
+    kept_generators = generators.compress(keep, axis=0)
     out = []
     z_min, r_s, delta_i = z_min.tolist(), r_s.tolist(), delta_i.tolist()
     lo = near_lo = inside_lo = 0
@@ -638,28 +656,42 @@ def cells(
     known = np.asarray(known)
     n = len(mean)
     _check_beliefs(mean, cov, known, (n, n))
-    diag = np.arange(n)
-    if not known[diag, diag].all():
+    if not known.diagonal().all():
         raise ValueError("every agent must know itself (known[i, i] must be True)")
     s_z = _vertical_reach(n, cfg, vertical_reach_m)
     circle = _unit_circle(cfg.circle_points)
     drift = np.zeros(n) if drift_m is None else np.asarray(drift_m, float)
-    if drift.shape != (n,) or not np.all(np.isfinite(drift)) or np.any(drift < 0):
+    if drift.shape != (n,) or not (drift.min(initial=0.0) >= 0.0  # NaN fails both tests
+                                   and drift.max(initial=0.0) < np.inf):  # fmt: skip
         raise ValueError(f"drift_m must be (N,) finite and >= 0, N = {n}")
 
-    p = mean[diag, diag]
-    rows, cols = np.nonzero(known)  # row-major: grouped by row; only the known beliefs are read
-    rows, cols = rows[rows != cols], cols[rows != cols]
-    pair_mean, pair_cov = mean[rows, cols], cov[rows, cols]
+    # the known beliefs, row-major (grouped by row) and gathered by flat index: only those are read
+    flat = np.flatnonzero(known)
+    rows = flat // n
+    cols = flat - rows * n
+    other = rows != cols
+    flat, rows, cols = flat[other], rows[other], cols[other]
+    diag = np.arange(0, n * n, n + 1)
+    p = _gather(mean, diag)
+    pair_mean, pair_cov = _gather(mean, flat), _gather(cov, flat)
     d = np.hypot(pair_mean[:, 0] - p[rows, 0], pair_mean[:, 1] - p[rows, 1])
-    reach = cfg.comm_range_m + cfg.kappa * _sigma_xy(pair_cov)
-    candidate = d < reach * (1.0 + 1e-9) + 1e-9  # (18) can hold
-    rows, cols = rows[candidate], cols[candidate]
+    sigma = _sigma_xy(pair_cov)
+    candidate = d < (cfg.comm_range_m + cfg.kappa * sigma) * (1.0 + 1e-9) + 1e-9  # (18) can hold
+    cols = cols[candidate]
 
     return _cells_from_candidates(
-        p, cov[diag, diag], rows, cols, pair_mean[candidate], pair_cov[candidate], s_z, s_z[cols],
-        cfg, circle, drift,
+        p, _gather(cov, diag), rows[candidate], cols, pair_mean.compress(candidate, axis=0),
+        pair_cov.compress(candidate, axis=0), s_z, s_z[cols], cfg, circle, drift,
+        sigma[candidate],
     )  # fmt: skip
+
+
+def _gather(beliefs: np.ndarray, flat: np.ndarray) -> np.ndarray:
+    """The beliefs (N, N, ...) ``[i, j]`` at the flat indices ``i N + j``."""
+    n = len(beliefs)
+    if beliefs.flags.c_contiguous:
+        return beliefs.reshape(n * n, *beliefs.shape[2:]).take(flat, axis=0)
+    return beliefs[flat // n, flat % n]
 
 
 def _drift(value: float) -> float:
