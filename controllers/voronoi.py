@@ -382,12 +382,13 @@ def _clipped_discs(centre: np.ndarray, radius: np.ndarray, blocked: np.ndarray,
     # every agent's polygon, padded; a clipping adds one vertex at most, the ring's end one more
     m = len(circle)
     rings = np.zeros((len(agents), m + int(n_cuts[0]) + 1, 2))
-    np.multiply(circle, radius[agents, None, None], out=rings[:, :m])
+    discs = circle * radius.take(agents)[:, None, None]
+    rings[:, :m] = discs
     length = np.full(len(agents), m)
     rows = int(np.count_nonzero(n_cuts))
     if rows:
-        first = first[agents[:rows]]
-        vertices, clipped = rings[:rows, :m], length[:rows]
+        first = first.take(agents[:rows])
+        vertices, clipped = discs[:rows], length[:rows]  # C-contiguous: the fast gathers
         k = 0
         with np.errstate(divide="ignore", invalid="ignore"):
             while rows:
@@ -405,8 +406,8 @@ def _clipped_discs(centre: np.ndarray, radius: np.ndarray, blocked: np.ndarray,
     # moved to the centres and closed as shapely.linearrings closes them (the first vertex
     # repeated at the end, unless the ring is closed already and not a triangle); less than a
     # triangle: no polygon
-    rings += centre[agents, None, :]
     points = _as_points(rings).reshape(rings.shape[:2])
+    points += _as_points(np.ascontiguousarray(centre)).take(agents)[:, None]  # x + x, y + y
     each = np.arange(len(agents))
     points[each, length] = points[:, 0]
     length += (length == 3) | (points[each, np.maximum(length - 1, 0)] != points[:, 0])
@@ -457,17 +458,18 @@ def _cells_from_candidates(
     circle: np.ndarray,
     drift_i: np.ndarray,
     sigma_j: np.ndarray | None = None,
+    sigma_i: np.ndarray | None = None,
 ) -> list[Cell]:
     """The cells of A agents from their own beliefs, ``p_i`` (A, 3), ``cov_ii`` (A, 3, 3),
     ``s_z_i`` (A,), ``drift_i`` (A,), and the P candidate pairs: agent ``owner[m]`` (sorted)
     about agent ``idx[m]`` (sorted within each owner), ``p_j`` (P, 3), ``cov_j`` (P, 3, 3),
-    ``s_z_j`` (P,), and optionally ``sigma_j`` = σ_xy(``cov_j``) (P,). Every step of the
+    ``s_z_j`` (P,), and optionally σ_xy(``cov_j``) (P,) and σ_xy(``cov_ii``) (A,). Every step of the
     module docstring runs over all agents or all pairs at once, as for one agent elementwise;
     the discs are clipped by the k-th half-plane of every agent at once and the polygons made
     at once (:func:`_clipped_discs`), with the bits of the clipping of one disc at a time."""
     n_agents = len(p_i)
     kappa, eps, push = cfg.kappa, cfg.epsilon, cfg.wind_push_m
-    body_i = cfg.body_radius_m + kappa * _sigma_xy(cov_ii)  # (13)
+    body_i = cfg.body_radius_m + kappa * (_sigma_xy(cov_ii) if sigma_i is None else sigma_i)  # (13)
     delta_i = body_i + push + drift_i  # (13) with the wind's push over the step
     sigma_z_i = _sigma_z(cov_ii)
 
@@ -489,7 +491,8 @@ def _cells_from_candidates(
 
     # (18) horizontal and (20) vertical neighbour filters
     dz = p_o[:, 2] - p_j[:, 2]
-    sigma_z = sigma_z_i[owner] + _sigma_z(cov_j)
+    sigma_z_j = _sigma_z(cov_j)
+    sigma_z = sigma_z_i[owner] + sigma_z_j
     vertical = np.abs(dz) < (cfg.vertical_range_m + kappa * sigma_z
                              + np.sign(dz) * (s_z_i[owner] - s_z_j))  # fmt: skip
     keep = (d_tilde < cfg.comm_range_m) & vertical
@@ -510,7 +513,7 @@ def _cells_from_candidates(
     pushes = push
     landed = None
     if push > 0.0 or cfg.landed_obstacles:
-        landed = believed_landed(p_j[:, 2], cov_j, cfg.landed_altitude_m, kappa)
+        landed = p_j[:, 2] <= cfg.landed_altitude_m + kappa * sigma_z_j  # believed_landed
     if push > 0.0:
         pushes = push * np.where(landed, 1.0, 2.0)
     top = np.full(n_agents, -np.inf)
@@ -537,9 +540,10 @@ def _cells_from_candidates(
     polygons = _clipped_discs(p_i[:, :2], r_s, blocked, owner, cutting, -u, offset, circle)
 
     # the cells: every agent's share of the pairs' lists, by slicing lists made at once
-    ends = np.cumsum(np.bincount(owner[keep], minlength=n_agents)).tolist()
-    near_ends = np.cumsum(np.bincount(owner[near], minlength=n_agents)).tolist()
-    inside_ends = np.cumsum(np.bincount(owner[inside], minlength=n_agents)).tolist()
+    counts = np.zeros((3, len(idx) + 1), np.intp)  # how many pairs kept, near, inside so far
+    np.cumsum((keep, near, inside), axis=1, out=counts[:, 1:])
+    ends, near_ends, inside_ends = counts[:, np.searchsorted(owner, np.arange(1, n_agents + 1))
+                                          ].tolist()  # fmt: skip
     neighbours, near_all, inside_all = idx[keep].tolist(), idx[near].tolist(), idx[inside].tolist()
     depth = (-gap[inside]).tolist() if gap is not None else []
     kept_generators = generators.compress(keep, axis=0)
@@ -671,18 +675,18 @@ def cells(
     cols = flat - rows * n
     other = rows != cols
     flat, rows, cols = flat[other], rows[other], cols[other]
-    diag = np.arange(0, n * n, n + 1)
-    p = _gather(mean, diag)
-    pair_mean, pair_cov = _gather(mean, flat), _gather(cov, flat)
+    beliefs = np.concatenate((np.arange(0, n * n, n + 1), flat))  # own ones, then the pairs'
+    means, covs = _gather(mean, beliefs), _gather(cov, beliefs)
+    sigmas = _sigma_xy(covs)
+    p, pair_mean, pair_cov, sigma = means[:n], means[n:], covs[n:], sigmas[n:]
     d = np.hypot(pair_mean[:, 0] - p[rows, 0], pair_mean[:, 1] - p[rows, 1])
-    sigma = _sigma_xy(pair_cov)
     candidate = d < (cfg.comm_range_m + cfg.kappa * sigma) * (1.0 + 1e-9) + 1e-9  # (18) can hold
     cols = cols[candidate]
 
     return _cells_from_candidates(
-        p, _gather(cov, diag), rows[candidate], cols, pair_mean.compress(candidate, axis=0),
+        p, covs[:n], rows[candidate], cols, pair_mean.compress(candidate, axis=0),
         pair_cov.compress(candidate, axis=0), s_z, s_z[cols], cfg, circle, drift,
-        sigma[candidate],
+        sigma[candidate], sigmas[:n],
     )  # fmt: skip
 
 
