@@ -393,8 +393,12 @@ def _clipped_discs(centre: np.ndarray, radius: np.ndarray, blocked: np.ndarray,
         with np.errstate(divide="ignore", invalid="ignore"):
             while rows:
                 pair = cuts[first[:rows] + k]
-                vertices, clipped = _clip_all(vertices, clipped, normal.take(pair, axis=0),
-                                              offset.take(pair))  # fmt: skip
+                if rows == 1:  # one polygon: the plain clipping is cheaper
+                    one = _clip(vertices[0, : clipped[0]], normal[pair[0]], offset[pair[0]])
+                    vertices, clipped = one[None], np.array([len(one)])
+                else:
+                    vertices, clipped = _clip_all(vertices, clipped, normal.take(pair, axis=0),
+                                                  offset.take(pair))  # fmt: skip
                 k += 1
                 done, rows = rows, int(np.count_nonzero(n_cuts[:rows] > k))
                 if vertices.shape[1] >= rings.shape[1]:  # more cuts than half-planes: degenerate
