@@ -44,7 +44,9 @@ Algorithm (agent i)
 6. The cell (3, 19) is the closed sensing disc intersected with the half-planes
    ``{q : ‖q − p_i‖ ≤ ‖q − p̂_j‖}``, j ∈ Ñ_i. It is built by clipping the disc polygon
    (``circle_points`` vertices on the circle, so inscribed: on the safe side) by each half-plane
-   (exact, Sutherland–Hodgman on a convex polygon). Every generator is at least ``min(d, ε)``
+   (exact, Sutherland–Hodgman on a convex polygon; in :func:`cells` the discs of all agents are
+   clipped together, each one's k-th half-plane at once, with the bits and the vertex order of
+   one disc at a time: see :func:`_clip_all`). Every generator is at least ``min(d, ε)``
    from p_i, so the cell always contains p_i; a neighbour believed at exactly p_i (d = 0, no
    direction to keep away from) collapses the cell.
 7. Lower height limit (21): the agents of Ñ_i below i (``Δz ≥ 0``) each give
@@ -320,10 +322,11 @@ def _clip_all(vertices: np.ndarray, length: np.ndarray, normal: np.ndarray,
     (the rest is padding). Returns the clipped polygons the same way, (A, M', 2) and (A,).
 
     Row a is what :func:`_clip` makes of ``vertices[a, :length[a]]``, to the bit and in the same
-    order: the products are one BLAS matrix-vector product per row (a stacked matmul), as
-    ``vertices @ normal`` for one polygon (each product row depends on its own vertex only, not
-    on the padding); the crossing points are the same elementwise operations, made on every
-    edge and kept on the crossing ones (the others may divide by zero: call it under
+    order (but for a single vertex, which stays one at most: never a cell): the products are
+    one BLAS matrix-vector product per row (a stacked matmul), as ``vertices @ normal`` for one
+    polygon (each product row depends on its own vertex only, not on the padding); the
+    crossing points are the same elementwise operations, made on every edge and kept on the
+    crossing ones (the others may divide by zero: call it under
     ``np.errstate(divide="ignore", invalid="ignore")``)."""
     n_poly, m = vertices.shape[:2]
     if m == 0:
@@ -518,8 +521,9 @@ def _cells_from_candidates(
     landed = None
     if push > 0.0 or cfg.landed_obstacles:
         landed = p_j[:, 2] <= cfg.landed_altitude_m + kappa * sigma_z_j  # believed_landed
-    if push > 0.0:
-        pushes = push * np.where(landed, 1.0, 2.0)
+    some_landed = landed is not None and bool(landed.any())
+    if push > 0.0:  # (the same products as an array of 2's would give, without a landed one)
+        pushes = push * np.where(landed, 1.0, 2.0) if some_landed else push * 2.0
     top = np.full(n_agents, -np.inf)
     np.maximum.at(top, owner[below], (p_j[:, 2] + cfg.body_height_m + kappa * sigma_z
                                       + pushes)[below])  # fmt: skip
@@ -532,7 +536,7 @@ def _cells_from_candidates(
     offset = gen_dist / 2.0
     inside = np.zeros(len(idx), bool)
     gap = None
-    if cfg.landed_obstacles and len(idx):
+    if cfg.landed_obstacles and some_landed:  # (else nothing would change)
         gap = d_tilde - delta_i[owner] - cfg.body_radius_m - (cfg.landed_push_m - push)
         body = np.maximum(gap, 0.5 * np.minimum(d_tilde, eps))
         inside = keep & landed & (gap < 0.0)
