@@ -374,21 +374,23 @@ def _clipped_discs(centre: np.ndarray, radius: np.ndarray, blocked: np.ndarray,
     one at once (:func:`_clip_all`; the agents sorted by their number of half-planes, so that
     those still cutting are the first rows); the polygons are made at once."""
     polygons: list[Polygon | None] = [None] * len(centre)
-    free = np.flatnonzero(~blocked)
+    free = (~blocked).nonzero()[0]
     if not len(free):
         return polygons
-    cuts = np.flatnonzero(cutting)  # grouped by owner, in the pairs' order within each
-    n_cuts = np.bincount(owner[cuts], minlength=len(centre))
-    first = np.cumsum(n_cuts) - n_cuts  # where each agent's half-planes start in ``cuts``
-    agents = free[np.argsort(-n_cuts[free], kind="stable")]  # the most half-planes first
-    n_cuts = n_cuts[agents]
-    # every agent's polygon, padded; a clipping adds one vertex at most, the ring's end one more
+    cuts = cutting.nonzero()[0]  # grouped by owner, in the pairs' order within each
     m = len(circle)
-    rings = np.zeros((len(agents), m + int(n_cuts[0]) + 1, 2))
+    agents, rows, width = free, len(cuts), m + 1
+    if rows:
+        n_cuts = np.bincount(owner[cuts], minlength=len(centre))
+        first = n_cuts.cumsum() - n_cuts  # where each agent's half-planes start in ``cuts``
+        agents = free[(-n_cuts[free]).argsort(kind="stable")]  # the most half-planes first
+        n_cuts = n_cuts[agents]
+        rows, width = int(np.count_nonzero(n_cuts)), width + int(n_cuts[0])
+    # every agent's polygon, padded; a clipping adds one vertex at most, the ring's end one more
+    rings = np.zeros((len(agents), width, 2))
     discs = circle * radius.take(agents)[:, None, None]
     rings[:, :m] = discs
     length = np.full(len(agents), m)
-    rows = int(np.count_nonzero(n_cuts))
     if rows:
         first = first.take(agents[:rows])
         vertices, clipped = discs[:rows], length[:rows]  # C-contiguous: the fast gathers
@@ -420,7 +422,7 @@ def _clipped_discs(centre: np.ndarray, radius: np.ndarray, blocked: np.ndarray,
     length += (length == 3) | (points[each, np.maximum(length - 1, 0)] != points[:, 0])
     length[length < 4] = 0
     made_ = length > 0
-    ends = np.cumsum(length[made_])
+    ends = length[made_].cumsum()
     made = shapely.from_ragged_array(
         shapely.GeometryType.POLYGON,
         points.reshape(-1).compress((np.arange(points.shape[1]) < length[:, None]).reshape(-1))
@@ -550,28 +552,17 @@ def _cells_from_candidates(
     # the cells: every agent's share of the pairs' lists, by slicing lists made at once
     counts = np.zeros((3, len(idx) + 1), np.intp)  # how many pairs kept, near, inside so far
     np.cumsum((keep, near, inside), axis=1, out=counts[:, 1:])
-    ends, near_ends, inside_ends = counts[:, np.searchsorted(owner, np.arange(1, n_agents + 1))
-                                          ].tolist()  # fmt: skip
+    keep_at, near_at, inside_at = counts[:, owner.searchsorted(np.arange(n_agents + 1))].tolist()
     neighbours, near_all, inside_all = idx[keep].tolist(), idx[near].tolist(), idx[inside].tolist()
     depth = (-gap[inside]).tolist() if gap is not None else []
     kept_generators = generators.compress(keep, axis=0)
-    out = []
-    z_min, r_s, delta_i = z_min.tolist(), r_s.tolist(), delta_i.tolist()
-    lo = near_lo = inside_lo = 0
-    for a in range(n_agents):
-        hi, near_hi, inside_hi = ends[a], near_ends[a], inside_ends[a]
-        out.append(Cell(
-            polygon=polygons[a],
-            z_min=z_min[a],
-            neighbours=neighbours[lo:hi],
-            near=near_all[near_lo:near_hi],
-            inside=inside_all[inside_lo:inside_hi],
-            inside_depth=depth[inside_lo:inside_hi],
-            sensing_radius=r_s[a],
-            generators=kept_generators[lo:hi],
-            inflated_radius=delta_i[a],
-        ))  # fmt: skip
-        lo, near_lo, inside_lo = hi, near_hi, inside_hi
+    out = [  # (positional: the fields' order, the cheaper call)
+        Cell(polygon, z, neighbours[lo:hi], near_all[near_lo:near_hi], radius,
+             kept_generators[lo:hi], inflated, inside_all[in_lo:in_hi], depth[in_lo:in_hi])
+        for polygon, z, radius, inflated, lo, hi, near_lo, near_hi, in_lo, in_hi in zip(
+            polygons, z_min.tolist(), r_s.tolist(), delta_i.tolist(), keep_at[:-1], keep_at[1:],
+            near_at[:-1], near_at[1:], inside_at[:-1], inside_at[1:], strict=True)
+    ]  # fmt: skip
     return out
 
 
