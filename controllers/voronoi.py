@@ -577,7 +577,9 @@ def _vertical_reach(n: int, cfg: CellConfig, vertical_reach_m: np.ndarray | None
     return s_z
 
 
-def _check_beliefs(mean: np.ndarray, cov: np.ndarray, known: np.ndarray, lead: tuple) -> None:
+def _check_beliefs(mean: np.ndarray, cov: np.ndarray, known: np.ndarray, lead: tuple,
+                   finite: bool = True) -> None:  # fmt: skip
+    """The shapes, and (``finite``) that the beliefs about known agents are finite."""
     if mean.shape != (*lead, 3):
         raise ValueError(f"mean must have shape {(*lead, 3)}, not {mean.shape}")
     if cov.shape != (*lead, 3, 3):
@@ -586,6 +588,8 @@ def _check_beliefs(mean: np.ndarray, cov: np.ndarray, known: np.ndarray, lead: t
         raise ValueError(
             f"known must be a bool array of shape {lead}, not {known.dtype} {known.shape}"
         )
+    if not finite:
+        return
     for name, a in (("mean", mean), ("cov", cov)):
         if not np.isfinite(a).all() and not np.isfinite(a[known]).all():
             raise ValueError(f"{name}: the beliefs about known agents must be finite")
@@ -658,8 +662,22 @@ def cells(
     cov = np.asarray(cov, dtype=float)
     known = np.asarray(known)
     n = len(mean)
-    _check_beliefs(mean, cov, known, (n, n))
-    if not known.diagonal().all():
+    _check_beliefs(mean, cov, known, (n, n), finite=False)
+    # the known beliefs, row-major (grouped by row) and gathered by flat index: only those are
+    # read, and checked (the N² others may hold anything)
+    flat = np.flatnonzero(known)
+    rows = flat // n
+    cols = flat - rows * n
+    other = rows != cols
+    flat, rows, cols = flat[other], rows[other], cols[other]
+    beliefs = np.concatenate((np.arange(0, n * n, n + 1), flat))  # own ones, then the pairs'
+    means, covs = _gather(mean, beliefs), _gather(cov, beliefs)
+    own_known = known.diagonal()
+    for name, a in (("mean", means), ("cov", covs)):  # as _check_beliefs: the known ones
+        if not np.isfinite(a).all() and not (np.isfinite(a[n:]).all()
+                                             and np.isfinite(a[:n][own_known]).all()):  # fmt: skip
+            raise ValueError(f"{name}: the beliefs about known agents must be finite")
+    if not own_known.all():
         raise ValueError("every agent must know itself (known[i, i] must be True)")
     s_z = _vertical_reach(n, cfg, vertical_reach_m)
     circle = _unit_circle(cfg.circle_points)
@@ -668,14 +686,6 @@ def cells(
                                    and drift.max(initial=0.0) < np.inf):  # fmt: skip
         raise ValueError(f"drift_m must be (N,) finite and >= 0, N = {n}")
 
-    # the known beliefs, row-major (grouped by row) and gathered by flat index: only those are read
-    flat = np.flatnonzero(known)
-    rows = flat // n
-    cols = flat - rows * n
-    other = rows != cols
-    flat, rows, cols = flat[other], rows[other], cols[other]
-    beliefs = np.concatenate((np.arange(0, n * n, n + 1), flat))  # own ones, then the pairs'
-    means, covs = _gather(mean, beliefs), _gather(cov, beliefs)
     sigmas = _sigma_xy(covs)
     p, pair_mean, pair_cov, sigma = means[:n], means[n:], covs[n:], sigmas[n:]
     d = np.hypot(pair_mean[:, 0] - p[rows, 0], pair_mean[:, 1] - p[rows, 1])
