@@ -526,11 +526,10 @@ def _cells_from_candidates(
     some_landed = landed is not None and bool(landed.any())
     if push > 0.0:  # (the same products as an array of 2's would give, without a landed one)
         pushes = push * np.where(landed, 1.0, 2.0) if some_landed else push * 2.0
-    top = np.full(n_agents, -np.inf)
+    top = np.full(n_agents, -np.inf)  # (stays -inf, so leaves the floor, without one below)
     np.maximum.at(top, owner[below], (p_j[:, 2] + cfg.body_height_m + kappa * sigma_z
                                       + pushes)[below])  # fmt: skip
-    floor = np.where(np.bincount(owner[below], minlength=n_agents) > 0, np.maximum(floor, top),
-                     floor)  # fmt: skip
+    floor = np.maximum(floor, top)
     z_min = np.minimum(z_i, np.maximum(0.0, floor))
 
     # (3, 19) the disc clipped by the half-planes n·(q − p_i) ≤ ‖p_i − p̂_j‖ / 2, n = −u; a
