@@ -73,19 +73,22 @@ the 2-core machine shared with two other jobs (load about 2.7):
 table above. On this shared machine the 13-agent guidance figure moves by some 20 % from
 run to run.)
 
-After the cells' discs were clipped together (the k-th half-plane of every agent at once) and
-the polygons and Cells made with fewer numpy calls, the "cells" column, µs per agent-step,
-before (the code above) and after, run alternately on the same shared 2-core machine,
-2026-12-18 (``--sizes 13,100 --steps 30 --repeat 3`` three times each, the median; 1000
-agents: ``--steps 20``, once each):
+After the cells' discs were clipped together (the k-th half-plane of every agent at once), the
+polygons and Cells made with fewer numpy calls and the beliefs' finiteness checked on the known
+ones only, the "cells" column, µs per agent-step, before (the code above) and after, run
+alternately on the same shared 2-core machine, 2026-12-18 (``--sizes 13,100 --steps 30
+--repeat 3``, six alternations; 1000 agents: ``--steps 20``, two alternations, the machine
+then loaded to about 3); the range over the undisturbed runs:
 
     N     before  after
-    13    49.1    36.1
-    100   23.3    9.1
-    1000  27.4    12.5
+    13    48-53   35-39
+    100   23-26   8.6-9.3
+    1000  37-41   6.6-7.4
 
-(the cells bit-identical: tests/cosim/test_golden_metrics.py unchanged. At 13 agents most of
-what remains is the fixed cost of some 200 numpy calls on arrays of a few dozen pairs.)
+(the cells bit-identical: tests/cosim/test_golden_metrics.py unchanged. At 1000 agents two
+thirds of the time before went into checking all N² beliefs for NaN, now only the known ones
+gathered for the cells; at 13 agents most of what remains is the fixed cost of some 200 numpy
+calls on arrays of a few dozen pairs.)
 """
 
 from __future__ import annotations
