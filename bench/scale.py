@@ -77,12 +77,13 @@ After the cells' discs were clipped together (the k-th half-plane of every agent
 polygons and Cells made with fewer numpy calls and the beliefs' finiteness checked on the known
 ones only, the "cells" column, µs per agent-step, before (the code above) and after, run
 alternately on the same shared 2-core machine, 2026-12-18 (``--sizes 13,100 --steps 30
---repeat 3``, six alternations; 1000 agents: ``--steps 20``, two alternations, the machine
-then loaded to about 3); the range over the undisturbed runs:
+--repeat 3``, nine alternations over the last commits, which moved these figures by less than
+the noise; 1000 agents: ``--steps 20``, two alternations, the machine then loaded to about 3);
+the range over the runs the other jobs did not visibly disturb:
 
     N     before  after
     13    48-53   35-39
-    100   23-26   8.6-9.3
+    100   22-26   8.6-9.3
     1000  37-41   6.6-7.4
 
 (the cells bit-identical: tests/cosim/test_golden_metrics.py unchanged. At 1000 agents two
