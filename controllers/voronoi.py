@@ -550,7 +550,9 @@ def _cells_from_candidates(
 
     # the cells: every agent's share of the pairs' lists, by slicing lists made at once
     counts = np.zeros((3, len(idx) + 1), np.intp)  # how many pairs kept, near, inside so far
-    np.cumsum((keep, near, inside), axis=1, out=counts[:, 1:])
+    flags = np.empty((3, len(idx)), bool)
+    flags[0], flags[1], flags[2] = keep, near, inside
+    flags.cumsum(axis=1, out=counts[:, 1:])
     keep_at, near_at, inside_at = counts[:, owner.searchsorted(np.arange(n_agents + 1))].tolist()
     neighbours, near_all, inside_all = idx[keep].tolist(), idx[near].tolist(), idx[inside].tolist()
     depth = (-gap[inside]).tolist() if gap is not None else []
