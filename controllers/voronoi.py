@@ -44,7 +44,9 @@ Algorithm (agent i)
 6. The cell (3, 19) is the closed sensing disc intersected with the half-planes
    ``{q : ‖q − p_i‖ ≤ ‖q − p̂_j‖}``, j ∈ Ñ_i. It is built by clipping the disc polygon
    (``circle_points`` vertices on the circle, so inscribed: on the safe side) by each half-plane
-   (exact, Sutherland–Hodgman on a convex polygon). Every generator is at least ``min(d, ε)``
+   (exact, Sutherland–Hodgman on a convex polygon; in :func:`cells` the discs of all agents are
+   clipped together, each one's k-th half-plane at once, with the bits and the vertex order of
+   one disc at a time: see :func:`_clip_all`). Every generator is at least ``min(d, ε)``
    from p_i, so the cell always contains p_i; a neighbour believed at exactly p_i (d = 0, no
    direction to keep away from) collapses the cell.
 7. Lower height limit (21): the agents of Ñ_i below i (``Δz ≥ 0``) each give
@@ -126,6 +128,7 @@ Ambiguities of the report, and differences from the original code
 
 from __future__ import annotations
 
+import functools
 import math
 import operator
 from dataclasses import dataclass, field, fields
@@ -281,10 +284,14 @@ def believed_landed(z: np.ndarray, cov: np.ndarray | None, altitude_m: float,
     return np.asarray(z) <= limit
 
 
+@functools.lru_cache(maxsize=8)
 def _unit_circle(n: int) -> np.ndarray:
-    """(n, 2) counter-clockwise vertices of the regular n-gon inscribed in the unit circle."""
+    """(n, 2) counter-clockwise vertices of the regular n-gon inscribed in the unit circle
+    (made once per n; read-only)."""
     angle = 2.0 * np.pi * np.arange(n) / n
-    return np.column_stack((np.cos(angle), np.sin(angle)))
+    circle = np.column_stack((np.cos(angle), np.sin(angle)))
+    circle.setflags(write=False)
+    return circle
 
 
 def _clip(vertices: np.ndarray, normal: np.ndarray, offset: float) -> np.ndarray:
@@ -306,6 +313,126 @@ def _clip(vertices: np.ndarray, normal: np.ndarray, offset: float) -> np.ndarray
     keep[:, 0] = inside
     keep[crossing, 1] = True
     return out.reshape(-1, 2)[keep.ravel()]
+
+
+def _clip_all(vertices: np.ndarray, length: np.ndarray, normal: np.ndarray,
+              offset: np.ndarray) -> tuple[np.ndarray, np.ndarray]:  # fmt: skip
+    """A convex polygons at once, each clipped to its half-plane {q : normal[a]·q ≤ offset[a]}:
+    row a of ``vertices`` (A, M, 2) holds polygon a's ``length[a]`` vertices counter-clockwise
+    (the rest is padding). Returns the clipped polygons the same way, (A, M', 2) and (A,).
+
+    Row a is what :func:`_clip` makes of ``vertices[a, :length[a]]``, to the bit and in the same
+    order (but for a single vertex, which stays one at most: never a cell): the products are
+    one BLAS matrix-vector product per row (a stacked matmul), as ``vertices @ normal`` for one
+    polygon (each product row depends on its own vertex only, not on the padding); the
+    crossing points are the same elementwise operations, made on every edge and kept on the
+    crossing ones (the others may divide by zero: call it under
+    ``np.errstate(divide="ignore", invalid="ignore")``)."""
+    n_poly, m = vertices.shape[:2]
+    if m == 0:
+        return vertices, length
+    s = np.matmul(vertices, normal[:, :, None]).reshape(n_poly, m)
+    s -= offset[:, None]
+    # the next vertex on the ring, as a flat index: i + 1, and 0 after the last (padding: any)
+    start = np.arange(0, n_poly * m, m)
+    nxt = np.arange(1, n_poly * m + 1)
+    nxt[start + np.maximum(length, 1) - 1] = start
+    inside = s <= 0.0
+    inside &= np.arange(m) < length[:, None]  # padding: outside, and its next vertex too
+    kept = np.empty((n_poly, m, 2), bool)  # the vertex, then the cut on the edge to the next
+    kept[:, :, 0] = inside
+    np.not_equal(inside, inside.take(nxt, mode="clip").reshape(n_poly, m), out=kept[:, :, 1])
+    kept[:, -1, 1] &= length == m  # the padding's last edge, to the next row
+    t = s / (s - s.take(nxt, mode="clip").reshape(n_poly, m))
+    both = np.empty((n_poly, m, 2, 2))  # the points moved as complex numbers: 1-d gathers
+    both[:, :, 0] = vertices
+    np.add(vertices, t[:, :, None] * (_as_points(vertices).take(nxt, mode="clip").view(float)
+                                      .reshape(n_poly, m, 2) - vertices), out=both[:, :, 1])
+    # compacted row by row, in order
+    new_length = np.add.reduce(kept.reshape(n_poly, 2 * m), axis=1)
+    m_new = int(new_length.max())
+    clipped = np.zeros((n_poly, m_new, 2))
+    if m_new:
+        _as_points(clipped)[(np.arange(m_new) < new_length[:, None]).reshape(-1)] = (
+            _as_points(both).compress(kept.reshape(-1)))
+    return clipped, new_length
+
+
+def _as_points(xy: np.ndarray) -> np.ndarray:
+    """The points of a C-contiguous (..., 2) float array as a flat complex view (the same
+    memory: a gather or a scatter of points moves both coordinates at once, bit for bit)."""
+    return xy.reshape(-1).view(np.complex128)
+
+
+def _clipped_discs(centre: np.ndarray, radius: np.ndarray, blocked: np.ndarray,
+                   owner: np.ndarray, cutting: np.ndarray, normal: np.ndarray,
+                   offset: np.ndarray, circle: np.ndarray) -> list[Polygon | None]:  # fmt: skip
+    """Every agent's cell polygon (None: blocked, or clipped to less than a triangle or to no
+    area): the disc ``circle * radius[a]`` clipped by the half-planes {q : normal[m]·q ≤
+    offset[m]} of its ``cutting`` pairs m (``owner[m] = a``), in the pairs' order, then moved to
+    ``centre[a]``. The agents are clipped together, the k-th half-plane of all those that have
+    one at once (:func:`_clip_all`; the agents sorted by their number of half-planes, so that
+    those still cutting are the first rows); the polygons are made at once."""
+    polygons: list[Polygon | None] = [None] * len(centre)
+    free = (~blocked).nonzero()[0]
+    if not len(free):
+        return polygons
+    cuts = cutting.nonzero()[0]  # grouped by owner, in the pairs' order within each
+    m = len(circle)
+    agents, rows, width = free, len(cuts), m + 1
+    if rows:
+        n_cuts = np.bincount(owner[cuts], minlength=len(centre))
+        first = n_cuts.cumsum() - n_cuts  # where each agent's half-planes start in ``cuts``
+        agents = free[(-n_cuts[free]).argsort(kind="stable")]  # the most half-planes first
+        n_cuts = n_cuts[agents]
+        rows, width = int(np.count_nonzero(n_cuts)), width + int(n_cuts[0])
+    # every agent's polygon, padded; a clipping adds one vertex at most, the ring's end one more
+    rings = np.zeros((len(agents), width, 2))
+    discs = circle * radius.take(agents)[:, None, None]
+    rings[:, :m] = discs
+    length = np.full(len(agents), m)
+    if rows:
+        first = first.take(agents[:rows])
+        vertices, clipped = discs[:rows], length[:rows]  # C-contiguous: the fast gathers
+        k = 0
+        with np.errstate(divide="ignore", invalid="ignore"):
+            while rows:
+                pair = cuts[first[:rows] + k]
+                if rows == 1:  # one polygon: the plain clipping is cheaper
+                    one = _clip(vertices[0, : clipped[0]], normal[pair[0]], offset[pair[0]])
+                    vertices, clipped = one[None], np.array([len(one)])
+                else:
+                    vertices, clipped = _clip_all(vertices, clipped, normal.take(pair, axis=0),
+                                                  offset.take(pair))  # fmt: skip
+                k += 1
+                done, rows = rows, int(np.count_nonzero(n_cuts[:rows] > k))
+                if vertices.shape[1] >= rings.shape[1]:  # more cuts than half-planes: degenerate
+                    rings = np.concatenate((rings, np.zeros(
+                        (len(rings), vertices.shape[1] + 1 - rings.shape[1], 2))), axis=1)
+                rings[rows:done, : vertices.shape[1]] = vertices[rows:]
+                length[rows:done] = clipped[rows:]
+                vertices, clipped = vertices[:rows], clipped[:rows]
+    # moved to the centres and closed as shapely.linearrings closes them (the first vertex
+    # repeated at the end, unless the ring is closed already and not a triangle); less than a
+    # triangle: no polygon
+    points = _as_points(rings).reshape(rings.shape[:2])
+    points += _as_points(np.ascontiguousarray(centre)).take(agents)[:, None]  # x + x, y + y
+    each = np.arange(len(agents))
+    points[each, length] = points[:, 0]
+    length += (length == 3) | (points[each, np.maximum(length - 1, 0)] != points[:, 0])
+    length[length < 4] = 0
+    made_ = length > 0
+    ends = length[made_].cumsum()
+    made = shapely.from_ragged_array(
+        shapely.GeometryType.POLYGON,
+        points.reshape(-1).compress((np.arange(points.shape[1]) < length[:, None]).reshape(-1))
+        .view(float).reshape(-1, 2),
+        (np.concatenate(([0], ends)), np.arange(len(ends) + 1)))  # fmt: skip
+    for a, polygon, area in zip(agents[made_].tolist(), made.tolist(),
+                                shapely.area(made).tolist(), strict=True):  # fmt: skip
+        if area > 0.0:
+            polygons[a] = polygon
+    return polygons
 
 
 def _cell_from_candidates(
@@ -339,16 +466,19 @@ def _cells_from_candidates(
     cfg: CellConfig,
     circle: np.ndarray,
     drift_i: np.ndarray,
+    sigma_j: np.ndarray | None = None,
+    sigma_i: np.ndarray | None = None,
 ) -> list[Cell]:
     """The cells of A agents from their own beliefs, ``p_i`` (A, 3), ``cov_ii`` (A, 3, 3),
     ``s_z_i`` (A,), ``drift_i`` (A,), and the P candidate pairs: agent ``owner[m]`` (sorted)
     about agent ``idx[m]`` (sorted within each owner), ``p_j`` (P, 3), ``cov_j`` (P, 3, 3),
-    ``s_z_j`` (P,). Every step of the module docstring runs over all agents or all pairs at
-    once, as for one agent elementwise; the clipping of each disc by its half-planes stays per
-    agent (a product whose rounding depends on the polygon), the polygons are made at once."""
+    ``s_z_j`` (P,), and optionally σ_xy(``cov_j``) (P,) and σ_xy(``cov_ii``) (A,). Every step of the
+    module docstring runs over all agents or all pairs at once, as for one agent elementwise;
+    the discs are clipped by the k-th half-plane of every agent at once and the polygons made
+    at once (:func:`_clipped_discs`), with the bits of the clipping of one disc at a time."""
     n_agents = len(p_i)
     kappa, eps, push = cfg.kappa, cfg.epsilon, cfg.wind_push_m
-    body_i = cfg.body_radius_m + kappa * _sigma_xy(cov_ii)  # (13)
+    body_i = cfg.body_radius_m + kappa * (_sigma_xy(cov_ii) if sigma_i is None else sigma_i)  # (13)
     delta_i = body_i + push + drift_i  # (13) with the wind's push over the step
     sigma_z_i = _sigma_z(cov_ii)
 
@@ -358,17 +488,20 @@ def _cells_from_candidates(
     r_s = np.where(reaches, np.maximum(eps, shrunk), cfg.sensing_range_m)
 
     # (14) projection of the neighbours toward i by i's uncertainty about them
-    v = p_i[owner, :2] - p_j[:, :2]
+    p_o = p_i.take(owner, axis=0)  # the owner's own belief, per pair
+    v = p_o[:, :2] - p_j[:, :2]
     d = np.hypot(v[:, 0], v[:, 1])
     with np.errstate(divide="ignore", invalid="ignore"):
         u = np.where(d[:, None] > 0.0, v / d[:, None], 0.0)
-    sigma_j = _sigma_xy(cov_j)
+    if sigma_j is None:
+        sigma_j = _sigma_xy(cov_j)
     proj = np.maximum(0.0, np.minimum(d - eps, kappa * sigma_j))
     d_tilde = d - proj
 
     # (18) horizontal and (20) vertical neighbour filters
-    dz = p_i[owner, 2] - p_j[:, 2]
-    sigma_z = sigma_z_i[owner] + _sigma_z(cov_j)
+    dz = p_o[:, 2] - p_j[:, 2]
+    sigma_z_j = _sigma_z(cov_j)
+    sigma_z = sigma_z_i[owner] + sigma_z_j
     vertical = np.abs(dz) < (cfg.vertical_range_m + kappa * sigma_z
                              + np.sign(dz) * (s_z_i[owner] - s_z_j))  # fmt: skip
     keep = (d_tilde < cfg.comm_range_m) & vertical
@@ -387,14 +520,16 @@ def _cells_from_candidates(
     floor = z_i - np.maximum(0.0, cfg.vertical_sensing_range_m - kappa * sigma_z_i - push)
     below = keep & (dz >= 0.0)
     pushes = push
-    if push > 0.0:
-        pushes = push * np.where(
-            believed_landed(p_j[:, 2], cov_j, cfg.landed_altitude_m, kappa), 1.0, 2.0)  # fmt: skip
-    top = np.full(n_agents, -np.inf)
+    landed = None
+    if push > 0.0 or cfg.landed_obstacles:
+        landed = p_j[:, 2] <= cfg.landed_altitude_m + kappa * sigma_z_j  # believed_landed
+    some_landed = landed is not None and bool(landed.any())
+    if push > 0.0:  # (the same products as an array of 2's would give, without a landed one)
+        pushes = push * np.where(landed, 1.0, 2.0) if some_landed else push * 2.0
+    top = np.full(n_agents, -np.inf)  # (stays -inf, so leaves the floor, without one below)
     np.maximum.at(top, owner[below], (p_j[:, 2] + cfg.body_height_m + kappa * sigma_z
                                       + pushes)[below])  # fmt: skip
-    floor = np.where(np.bincount(owner[below], minlength=n_agents) > 0, np.maximum(floor, top),
-                     floor)  # fmt: skip
+    floor = np.maximum(floor, top)
     z_min = np.minimum(z_i, np.maximum(0.0, floor))
 
     # (3, 19) the disc clipped by the half-planes n·(q − p_i) ≤ ‖p_i − p̂_j‖ / 2, n = −u; a
@@ -402,53 +537,33 @@ def _cells_from_candidates(
     offset = gen_dist / 2.0
     inside = np.zeros(len(idx), bool)
     gap = None
-    if cfg.landed_obstacles and len(idx):
-        landed = believed_landed(p_j[:, 2], cov_j, cfg.landed_altitude_m, kappa)
+    if cfg.landed_obstacles and some_landed:  # (else nothing would change)
         gap = d_tilde - delta_i[owner] - cfg.body_radius_m - (cfg.landed_push_m - push)
         body = np.maximum(gap, 0.5 * np.minimum(d_tilde, eps))
         inside = keep & landed & (gap < 0.0)
         offset = np.where(landed, body, offset)
-        generators = np.where(landed[:, None], p_i[owner, :2] - 2.0 * offset[:, None] * u,
+        generators = np.where(landed[:, None], p_o[:, :2] - 2.0 * offset[:, None] * u,
                               generators)  # fmt: skip
-    bounds = np.searchsorted(owner, np.arange(n_agents + 1)).tolist()
     blocked = collapsed | (np.bincount(owner[keep & (d <= 0.0)], minlength=n_agents) > 0)
-    cutting = keep & (offset < r_s[owner])
-    normals = -u
-    rings: list[np.ndarray] = []
-    ringed: list[int] = []
-    for a in np.flatnonzero(~blocked).tolist():
-        vertices = circle * r_s[a]
-        for k in (bounds[a] + np.flatnonzero(cutting[bounds[a] : bounds[a + 1]])).tolist():
-            vertices = _clip(vertices, normals[k], offset[k])
-        if len(vertices) >= 3:
-            rings.append(vertices + p_i[a, :2])
-            ringed.append(a)
-    polygons: list[Polygon | None] = [None] * n_agents
-    if rings:
-        made = shapely.polygons(shapely.linearrings(
-            np.concatenate(rings), indices=np.repeat(np.arange(len(rings)),
-                                                     [len(r) for r in rings])))  # fmt: skip
-        for a, polygon, area in zip(ringed, made.tolist(), shapely.area(made).tolist(),
-                                    strict=True):  # fmt: skip
-            if area > 0.0:
-                polygons[a] = polygon
+    cutting = keep & (offset < r_s[owner]) & ~blocked[owner]
+    polygons = _clipped_discs(p_i[:, :2], r_s, blocked, owner, cutting, -u, offset, circle)
 
-    out = []
-    z_min, r_s, delta_i = z_min.tolist(), r_s.tolist(), delta_i.tolist()
-    for a in range(n_agents):
-        lo, hi = bounds[a], bounds[a + 1]
-        mine, keep_a, inside_a = idx[lo:hi], keep[lo:hi], inside[lo:hi]
-        out.append(Cell(
-            polygon=polygons[a],
-            z_min=z_min[a],
-            neighbours=mine[keep_a].tolist(),
-            near=mine[near[lo:hi]].tolist(),
-            inside=mine[inside_a].tolist(),
-            inside_depth=(-gap[lo:hi][inside_a]).tolist() if inside_a.any() else [],
-            sensing_radius=r_s[a],
-            generators=generators[lo:hi][keep_a],
-            inflated_radius=delta_i[a],
-        ))  # fmt: skip
+    # the cells: every agent's share of the pairs' lists, by slicing lists made at once
+    counts = np.zeros((3, len(idx) + 1), np.intp)  # how many pairs kept, near, inside so far
+    flags = np.empty((3, len(idx)), bool)
+    flags[0], flags[1], flags[2] = keep, near, inside
+    flags.cumsum(axis=1, out=counts[:, 1:])
+    keep_at, near_at, inside_at = counts[:, owner.searchsorted(np.arange(n_agents + 1))].tolist()
+    neighbours, near_all, inside_all = idx[keep].tolist(), idx[near].tolist(), idx[inside].tolist()
+    depth = (-gap[inside]).tolist() if gap is not None else []
+    kept_generators = generators.compress(keep, axis=0)
+    out = [  # (positional: the fields' order, the cheaper call)
+        Cell(polygon, z, neighbours[lo:hi], near_all[near_lo:near_hi], radius,
+             kept_generators[lo:hi], inflated, inside_all[in_lo:in_hi], depth[in_lo:in_hi])
+        for polygon, z, radius, inflated, lo, hi, near_lo, near_hi, in_lo, in_hi in zip(
+            polygons, z_min.tolist(), r_s.tolist(), delta_i.tolist(), keep_at[:-1], keep_at[1:],
+            near_at[:-1], near_at[1:], inside_at[:-1], inside_at[1:], strict=True)
+    ]  # fmt: skip
     return out
 
 
@@ -463,7 +578,9 @@ def _vertical_reach(n: int, cfg: CellConfig, vertical_reach_m: np.ndarray | None
     return s_z
 
 
-def _check_beliefs(mean: np.ndarray, cov: np.ndarray, known: np.ndarray, lead: tuple) -> None:
+def _check_beliefs(mean: np.ndarray, cov: np.ndarray, known: np.ndarray, lead: tuple,
+                   finite: bool = True) -> None:  # fmt: skip
+    """The shapes, and (``finite``) that the beliefs about known agents are finite."""
     if mean.shape != (*lead, 3):
         raise ValueError(f"mean must have shape {(*lead, 3)}, not {mean.shape}")
     if cov.shape != (*lead, 3, 3):
@@ -472,6 +589,8 @@ def _check_beliefs(mean: np.ndarray, cov: np.ndarray, known: np.ndarray, lead: t
         raise ValueError(
             f"known must be a bool array of shape {lead}, not {known.dtype} {known.shape}"
         )
+    if not finite:
+        return
     for name, a in (("mean", mean), ("cov", cov)):
         if not np.isfinite(a).all() and not np.isfinite(a[known]).all():
             raise ValueError(f"{name}: the beliefs about known agents must be finite")
@@ -544,29 +663,49 @@ def cells(
     cov = np.asarray(cov, dtype=float)
     known = np.asarray(known)
     n = len(mean)
-    _check_beliefs(mean, cov, known, (n, n))
-    diag = np.arange(n)
-    if not known[diag, diag].all():
+    _check_beliefs(mean, cov, known, (n, n), finite=False)
+    # the known beliefs, row-major (grouped by row) and gathered by flat index: only those are
+    # read, and checked (the N² others may hold anything)
+    flat = np.flatnonzero(known)
+    rows = flat // n
+    cols = flat - rows * n
+    other = rows != cols
+    flat, rows, cols = flat[other], rows[other], cols[other]
+    beliefs = np.concatenate((np.arange(0, n * n, n + 1), flat))  # own ones, then the pairs'
+    means, covs = _gather(mean, beliefs), _gather(cov, beliefs)
+    own_known = known.diagonal()
+    for name, a in (("mean", means), ("cov", covs)):  # as _check_beliefs: the known ones
+        if not np.isfinite(a).all() and not (np.isfinite(a[n:]).all()
+                                             and np.isfinite(a[:n][own_known]).all()):  # fmt: skip
+            raise ValueError(f"{name}: the beliefs about known agents must be finite")
+    if not own_known.all():
         raise ValueError("every agent must know itself (known[i, i] must be True)")
     s_z = _vertical_reach(n, cfg, vertical_reach_m)
     circle = _unit_circle(cfg.circle_points)
     drift = np.zeros(n) if drift_m is None else np.asarray(drift_m, float)
-    if drift.shape != (n,) or not np.all(np.isfinite(drift)) or np.any(drift < 0):
+    if drift.shape != (n,) or not (drift.min(initial=0.0) >= 0.0  # NaN fails both tests
+                                   and drift.max(initial=0.0) < np.inf):  # fmt: skip
         raise ValueError(f"drift_m must be (N,) finite and >= 0, N = {n}")
 
-    p = mean[diag, diag]
-    rows, cols = np.nonzero(known)  # row-major: grouped by row; only the known beliefs are read
-    rows, cols = rows[rows != cols], cols[rows != cols]
-    pair_mean, pair_cov = mean[rows, cols], cov[rows, cols]
+    sigmas = _sigma_xy(covs)
+    p, pair_mean, pair_cov, sigma = means[:n], means[n:], covs[n:], sigmas[n:]
     d = np.hypot(pair_mean[:, 0] - p[rows, 0], pair_mean[:, 1] - p[rows, 1])
-    reach = cfg.comm_range_m + cfg.kappa * _sigma_xy(pair_cov)
-    candidate = d < reach * (1.0 + 1e-9) + 1e-9  # (18) can hold
-    rows, cols = rows[candidate], cols[candidate]
+    candidate = d < (cfg.comm_range_m + cfg.kappa * sigma) * (1.0 + 1e-9) + 1e-9  # (18) can hold
+    cols = cols[candidate]
 
     return _cells_from_candidates(
-        p, cov[diag, diag], rows, cols, pair_mean[candidate], pair_cov[candidate], s_z, s_z[cols],
-        cfg, circle, drift,
+        p, covs[:n], rows[candidate], cols, pair_mean.compress(candidate, axis=0),
+        pair_cov.compress(candidate, axis=0), s_z, s_z[cols], cfg, circle, drift,
+        sigma[candidate], sigmas[:n],
     )  # fmt: skip
+
+
+def _gather(beliefs: np.ndarray, flat: np.ndarray) -> np.ndarray:
+    """The beliefs (N, N, ...) ``[i, j]`` at the flat indices ``i N + j``."""
+    n = len(beliefs)
+    if beliefs.flags.c_contiguous:
+        return beliefs.reshape(n * n, *beliefs.shape[2:]).take(flat, axis=0)
+    return beliefs[flat // n, flat % n]
 
 
 def _drift(value: float) -> float:
