@@ -962,6 +962,13 @@ def _discs_vertices(centres: np.ndarray, radii: np.ndarray, n: int, tangent_at: 
         ux, uy = tangent[0] - centre[0], tangent[1] - centre[1]
         norm = math.hypot(ux, uy)
         cs[k] = (ux / norm, uy / norm) if norm > 0.0 else (1.0, 0.0)
+    return _polygons_vertices(centres, radii, n, cs)
+
+
+def _polygons_vertices(centres: np.ndarray, radii: np.ndarray, n: int, cs: np.ndarray
+                       ) -> np.ndarray:  # fmt: skip
+    """(K, n, 2): the vertices of :func:`_discs_vertices` given each disc's unit direction
+    (cos, sin) (K, 2) from its centre to its tangent point."""
     cos_k, sin_k = _unit_polygon(n)
     c, s = cs[:, :1], cs[:, 1:]
     scale = radii[:, None]
@@ -979,44 +986,61 @@ def _disc(centre: np.ndarray, radius: float, n: int, tangent_at: np.ndarray) -> 
 
 def _cone_hull(x: np.ndarray, theta: float, y: np.ndarray, n: int) -> np.ndarray:
     """Points whose convex hull contains :func:`ice_cream_cone` (x, θ, y) up to its degenerate
-    buffers of DEGENERATE_RADIUS_M: x with the vertices of the disc polygon (the triangle's w lies
-    on the disc's tangent edge and y at its centre), or x and y for a segment. They scale about
-    x with the goal: the hull for x + λ (y - x) is x + λ (hull - x)."""
-    return _cone_hulls([(x, theta, y)], n)[0]
+    buffers of DEGENERATE_RADIUS_M, minus x: x with the vertices of the disc polygon (the
+    triangle's w lies on the disc's tangent edge and y at its centre), the disc alone when the
+    goal is behind, or x and y for a segment. They scale about x with the goal: the hull for
+    x + λ (y - x) is λ times these. One cone of :func:`_cone_hulls`."""
+    return _cone_hulls(x[None, :], [theta], y[None, :], n)[0]
 
 
-def _cone_hulls(poses: Sequence[tuple[np.ndarray, float, np.ndarray]], n: int
-                ) -> list[np.ndarray]:  # fmt: skip
-    """:func:`_cone_hull` of K (x, θ, y): each one's shape from its own numbers, the disc
-    polygons' vertices for all at once."""
-    out: list[np.ndarray | None] = [None] * len(poses)
-    discs: list[tuple[int, np.ndarray, float, np.ndarray, bool]] = []  # (k, c, r, tangent, x?)
-    for k, (x, theta, y) in enumerate(poses):
+def _cone_hulls(xs: np.ndarray, thetas: Sequence[float], ys: np.ndarray, n: int) -> np.ndarray:
+    """(K, H, 2): the points of :func:`_cone_hull` of K (x, θ, y), minus x, stacked: H = n + 1
+    if any cone has its triangle, else n if any has a disc, else 2; a shorter set padded by
+    repeating its last point (their maximum along any direction is the same). Each cone's shape
+    from its own numbers (math.cos, math.sin, math.hypot on floats), the disc polygons'
+    vertices for all at once."""
+    k_poses = len(thetas)
+    centres = np.empty((k_poses, 2))  # of the discs; their radii, directions to the tangents
+    radii = np.empty(k_poses)
+    cs = np.empty((k_poses, 2))
+    kind = [0] * k_poses  # 0: a disc without x (the goal behind), 1: with x, 2: a segment
+    for k, ((x0, x1), theta, (y0, y1)) in enumerate(zip(xs.tolist(), thetas, ys.tolist(),
+                                                        strict=True)):  # fmt: skip
         hx, hy = math.cos(theta), math.sin(theta)
-        dx, dy = float(y[0] - x[0]), float(y[1] - x[1])
+        dx, dy = y0 - x0, y1 - x1
         along = hx * dx + hy * dy
-        if along <= 0.0:
-            discs.append((k, y, math.hypot(dx, dy), x, False))
-            continue
-        w = np.array([x[0] + along * hx, x[1] + along * hy])
-        off = math.hypot(float(y[0] - w[0]), float(y[1] - w[1]))
-        if off <= DEGENERATE_RADIUS_M:
-            out[k] = np.stack([x, y])
-            continue
-        discs.append((k, y, off, w, True))
-    if discs:
-        vertices = _discs_vertices(np.array([d[1] for d in discs]),
-                                   np.array([d[2] for d in discs]), n,
-                                   np.array([d[3] for d in discs]))  # fmt: skip
-        for (k, _, _, _, with_x), disc in zip(discs, vertices, strict=True):
-            if with_x:
-                hull = np.empty((n + 1, 2))
-                hull[0] = poses[k][0]
-                hull[1:] = disc
-                out[k] = hull
-            else:
-                out[k] = disc
-    return out  # type: ignore[return-value]
+        centres[k] = (y0, y1)
+        if along <= 0.0:  # the disc about y through x: its tangent point is x
+            ux, uy, norm = -dx, -dy, math.hypot(dx, dy)
+        else:
+            w0, w1 = x0 + along * hx, x1 + along * hy
+            norm = math.hypot(y0 - w0, y1 - w1)  # = |w - y|, hypot ignores the signs
+            if norm <= DEGENERATE_RADIUS_M:
+                kind[k] = 2
+                continue
+            ux, uy = w0 - y0, w1 - y1
+            kind[k] = 1
+        radii[k] = norm
+        cs[k] = (ux / norm, uy / norm) if norm > 0.0 else (1.0, 0.0)
+    kinds = np.array(kind)
+    size = n + 1 if 1 in kind else n if 0 in kind else 2
+    out = np.empty((k_poses, size, 2))
+    disc = np.flatnonzero(kinds != 2)
+    if len(disc):
+        vertices = _polygons_vertices(centres[disc], radii[disc], n, cs[disc])
+        with_x = kinds[disc] == 1
+        first, alone = disc[with_x], disc[~with_x]
+        if len(first):
+            out[first, 0] = xs[first]
+            out[first, 1:] = vertices[with_x]
+        if len(alone):
+            out[alone, :n] = vertices[~with_x]
+            out[alone, n:] = vertices[~with_x][:, -1:]
+    segment = np.flatnonzero(kinds == 2)
+    out[segment, 0] = xs[segment]
+    out[segment, 1:] = ys[segment][:, None, :]
+    out -= xs[:, None, :]
+    return out
 
 
 def ice_cream_cone(x, theta: float, y, circle_points: int = 64) -> Polygon:
@@ -1305,13 +1329,21 @@ def _fitted_commands(xs, thetas, goals, cells, gains, max_iter, tol_m, lazy_cone
                 shapely.prepare(region)
                 lam, cone, iterations = _pull_back(x, theta, goal, region, dist, max_iter, tol_m)
             done[k] = _turn_or_go(x, theta, goal, lam, cone, iterations, gains)
-    if scale:
-        hulls = _cone_hulls([(xs[k], thetas[k], goals[k]) for k in scale], 64)
-        lams = _largest_scales(normals[scale], room[scale], hulls, xs[scale]).tolist()
-        for k, lam in zip(scale, lams, strict=True):
-            x, goal, theta, dist = xs[k], goals[k], thetas[k], dists[k]
-            cone = (x, theta, x + lam * (goal - x)) if lam * dist >= min(dist, tol_m) else None
-            done[k] = _turn_or_go(x, theta, goal, lam, cone, 0, gains)
+    if scale:  # the pulled-back goals x + λ (goal - x) at once, each one's law on its floats
+        x_s, goal_s, theta_s = xs[scale], goals[scale], [thetas[k] for k in scale]
+        lams = _largest_scales(normals[scale], room[scale], _cone_hulls(x_s, theta_s, goal_s, 64))
+        pulled = x_s + lams[:, None] * (goal_s - x_s)
+        fits = (lams * np.array([dists[k] for k in scale])
+                >= np.minimum([dists[k] for k in scale], tol_m)).tolist()  # fmt: skip
+        targets = np.where(np.array(fits)[:, None], pulled, goal_s)
+        laws = _laws(x_s.tolist(), theta_s, targets.tolist(), *gains)
+        ends = pulled.copy()  # the cones' goals (arrays of their own)
+        for j, (k, fit, (v, omega)) in enumerate(zip(scale, fits, laws, strict=True)):
+            x = xs[k]
+            if fit:
+                done[k] = (v, omega, pulled[j], (x, thetas[k], ends[j]), 0, True)
+            else:  # turn in place toward the goal: the body stays where it is
+                done[k] = (0.0, omega, x.copy(), (x, thetas[k], x), 0, False)
     wanted = [k for k, item in enumerate(done) if isinstance(item[3], tuple)]
     if lazy_cones:
         return [UnicycleCommand(*item[:3], ConePose(*item[3]), *item[4:])
@@ -1322,6 +1354,18 @@ def _fitted_commands(xs, thetas, goals, cells, gains, max_iter, tol_m, lazy_cone
     for k, cone in zip(wanted, cones, strict=True):
         v, omega, g, _, iterations, fitted = done[k]
         out[k] = UnicycleCommand(v, omega, g, cone, iterations, fitted)
+    return out
+
+
+def _laws(xs: list, thetas: list, targets: list, k_v, k_omega, v_max, omega_max) -> list:
+    """:func:`_law` of K agents, on lists of floats: [(v, ω)]."""
+    out = []
+    for (x0, x1), theta, (g0, g1) in zip(xs, thetas, targets, strict=True):
+        c, s = math.cos(theta), math.sin(theta)
+        ex, ey = g0 - x0, g1 - x1
+        along, across = c * ex + s * ey, -s * ex + c * ey
+        omega = k_omega * math.atan2(across, along)
+        out.append((min(k_v * max(0.0, along), v_max), min(max(omega, -omega_max), omega_max)))
     return out
 
 
@@ -1402,7 +1446,7 @@ def _largest_scale(normals: np.ndarray, slack: np.ndarray, hull: np.ndarray) -> 
     """The largest λ in [0, 1] for which the cone of x + λ (goal - x) lies in the convex cell
     {q : normals (q - x) <= slack}: the cone is the λ = 1 cone scaled by λ about x, so its support
     in the direction a_k is a_k x + λ H_k, H_k = max over the hull points (``hull``: the points
-    of :func:`_cone_hull` minus x) of a_k (p - x) >= 0, and it fits iff λ H_k <= slack_k for
+    p - x of :func:`_cone_hull`) of a_k (p - x) >= 0, and it fits iff λ H_k <= slack_k for
     every k. The margin 2 DEGENERATE_RADIUS_M covers the buffers of degenerate cones (which
     do not scale)."""
     support = np.max(normals @ hull.T, axis=1)  # H_k
@@ -1415,19 +1459,13 @@ def _largest_scale(normals: np.ndarray, slack: np.ndarray, hull: np.ndarray) -> 
     return float(np.min(room[binding] / support[binding]))
 
 
-def _largest_scales(normals: np.ndarray, slack: np.ndarray, hulls: Sequence[np.ndarray],
-                    xs: np.ndarray) -> np.ndarray:  # fmt: skip
+def _largest_scales(normals: np.ndarray, slack: np.ndarray, hulls: np.ndarray) -> np.ndarray:
     """:func:`_largest_scale` of K agents at once: normals (K, E, 2) and slack (K, E) padded
-    (zero normals and +inf slack past an agent's edges), ``hulls`` the K hulls (each (H, 2),
-    H <= 65, padded by repeating its last point: the maximum is the same), xs (K, 2). Every
-    number as the one-agent function computes it (the supports a stacked matrix product)."""
-    size = max(len(h) for h in hulls)
-    stacked = np.empty((len(hulls), size, 2))
-    for k, hull in enumerate(hulls):
-        stacked[k, : len(hull)] = hull
-        stacked[k, len(hull) :] = hull[-1]
-    stacked -= xs[:, None, :]
-    support = np.max(normals @ stacked.transpose(0, 2, 1), axis=2)  # (K, E) H_k
+    (zero normals and +inf slack past an agent's edges), ``hulls`` (K, H, 2) the hulls of
+    :func:`_cone_hulls` (minus x, padded by repeating a hull's last point: the maximum is the
+    same). Every number as the one-agent function computes it (the supports a stacked matrix
+    product)."""
+    support = np.max(normals @ hulls.transpose(0, 2, 1), axis=2)  # (K, E) H_k
     room = slack - 2.0 * DEGENERATE_RADIUS_M
     binding = support > room
     lam = np.min(np.where(binding, room / np.where(binding, support, 1.0), np.inf), axis=1)
