@@ -107,6 +107,7 @@ from shapely.geometry import Point, Polygon
 
 from .lowlevel import (  # noqa: F401 - weighted_centroid: bench/closed_loop.py times the name
     LazyCones,
+    UnicycleCommand,
     closest_point,
     escape_command,
     escape_turn_rate,
@@ -122,6 +123,16 @@ from .lowlevel import (  # noqa: F401 - weighted_centroid: bench/closed_loop.py 
 from .model import ModelNames, OnboardModel, of_kind
 from .signals import AvoidanceInputs, Beliefs
 from .voronoi import Cell, CellConfig, agent_cell, cells
+
+
+def _matmul_dots(u: np.ndarray, v: np.ndarray) -> np.ndarray:
+    """np.vecdot for numpy < 2: a row times a column in matmul is the same dot."""
+    return np.matmul(u[..., None, :], v[..., :, None])[..., 0, 0]
+
+
+#: the dot of every row of u with v's: for 2-vectors the bits of np.linalg.norm(row)**2
+#: (numpy's vecdot, or matmul, checked bit for bit on random rows over seven decades)
+_dots = getattr(np, "vecdot", _matmul_dots)
 
 __all__ = ["AvoidanceConfig", "AvoidanceOutput", "Avoidance", "exact_beliefs", "uncancelled_wind"]
 
@@ -257,6 +268,19 @@ class Avoidance:
                 best_v, best = float(v), clear
         return best_v, omega
 
+    def _escape(self, p: np.ndarray, heading: float, goal: np.ndarray, cell: Cell,
+                beliefs: np.ndarray) -> UnicycleCommand:  # fmt: skip
+        """The command of a unicycle in the emergency that can stop: the escape toward its
+        goal, away from them (along the heading right above), or, when no arc stays in its
+        cell, the one that gains room (its neighbours' believed positions from ``beliefs``)."""
+        cfg = self.cfg
+        way = goal - p
+        cmd = escape_command(p, heading, way, cell.polygon, cfg.v_max, cfg.omega_max, cfg.dt)
+        if not cmd.fitted:  # no arc stays in the cell: the one that gains room
+            v, omega = self._clear_away(p, heading, way, beliefs[cell.neighbours, :2])
+            cmd = replace(cmd, v=v, omega=omega)
+        return cmd
+
     def step(self, t_s: float, inputs: AvoidanceInputs) -> AvoidanceOutput:
         """Commands for the next step, at time ``t_s`` (the inputs: :class:`controllers.
         signals.AvoidanceInputs`; the beliefs must carry their covariances)."""
@@ -286,12 +310,17 @@ class Avoidance:
         # them all at once (eq. 8); then each agent's command toward its point C
         steer: list[tuple[int, Cell, np.ndarray]] = []  # (agent, its cell, its goal)
         weighted: list[int] = []  # the entries of steer whose C is the weighted centroid
-        for i in np.flatnonzero(active):
+        # the goals' distances, all at once (the same dot as np.linalg.norm's, row by row); an
+        # agent whose goal the emergency rule moves measures its own
+        off = used - own[:, :2]
+        dists = np.sqrt(_dots(off, off)).tolist()
+        for i in np.flatnonzero(active).tolist():
             cell = all_cells[i]
             p = own[i, :2]
             goal = used[i]
             escape = cfg.escape_landed and bool(cell.inside) and not cell.near
             close = cell.near if not escape else cell.inside
+            dist = dists[i]
             if close and cfg.emergency:
                 beliefs_i = mean[i]
                 if escape:  # out of the keep-outs, the deepest first
@@ -321,11 +350,12 @@ class Avoidance:
                 emergency[i] = True
                 cell = self._emergency_cell(i, beliefs_i, cov[i], known[i])
                 all_cells[i] = cell
-            d = goal - p
-            dist = float(np.linalg.norm(d))
+                dist = float(np.linalg.norm(goal - p))
             if dist > cfg.goal_clip_m:
-                goal = p + cfg.goal_clip_m * d / dist
-            used[i] = goal
+                goal = p + cfg.goal_clip_m * (goal - p) / dist
+                used[i] = goal
+            elif emergency[i]:
+                used[i] = goal
             if cell.collapsed and v_min > 0.0 and cfg.emergency and not emergency[i]:
                 cell = self._emergency_cell(i, mean[i], cov[i], known[i])
                 all_cells[i] = cell
@@ -346,21 +376,31 @@ class Avoidance:
                 centroids[i] = goal.copy()
             else:
                 weighted.append(len(steer))
-            steer.append((int(i), cell, goal))
+            steer.append((i, cell, goal))
         if weighted:
             agents = [steer[k][0] for k in weighted]
             centroids[agents] = weighted_centroids([steer[k][1].polygon for k in weighted],
                                                    np.array([steer[k][2] for k in weighted]),
                                                    cfg.pdf_sigma_m)  # fmt: skip
-        batch = cfg.kind == "unicycle" and v_min == 0.0 and steer
-        if batch:  # the unicycle law of every agent that can stop, at once
+        if cfg.kind == "unicycle" and v_min == 0.0 and steer:
+            # the unicycle law of every agent that can stop, at once; then the escapes
             agents = [i for i, _, _ in steer]
             aims = centroids[agents] if wind is None else centroids[agents] - wind[agents] * cfg.dt
             batched = unicycle_commands(own[agents, :2], heading[agents], aims,
                                         [cell.polygon for _, cell, _ in steer], k_v=cfg.k_v,
                                         v_max=cfg.v_max, omega_max=cfg.omega_max,
                                         lazy_cones=True)  # fmt: skip
-        for k, (i, cell, _goal) in enumerate(steer):
+            if cfg.escape_turn:
+                for k, (i, cell, goal) in enumerate(steer):
+                    if emergency[i]:
+                        batched[k] = self._escape(own[i, :2], float(heading[i]), goal, cell,
+                                                  mean[i])  # fmt: skip
+            commands[agents, 0] = [cmd.v for cmd in batched]
+            commands[agents, 1] = [cmd.omega for cmd in batched]
+            fitted[agents] = [cmd.fitted for cmd in batched]
+            for i, cmd in zip(agents, batched, strict=True):
+                cones[i] = cmd.cone
+        for i, cell, _goal in steer if cfg.kind == "linear" or v_min > 0.0 else ():
             p = own[i, :2]
             c = centroids[i]
             if cfg.kind == "linear":  # ground motion u + w: u = k_p (C - p) - w
@@ -368,22 +408,13 @@ class Avoidance:
                 commands[i, :2] = linear_velocity(p, aim, cfg.k_p, cfg.v_max, cfg.dt)
             else:  # aim where the wind carries the agent onto C by the end of the step
                 aim = c if wind is None else c - wind[i] * cfg.dt
-                cmd = batched[k] if batch else self._unicycle(p, float(heading[i]), aim, cell,
-                                                              v_min)  # fmt: skip
-                if not cmd.fitted and v_min > 0.0 and cfg.emergency and not emergency[i]:
+                cmd = self._unicycle(p, float(heading[i]), aim, cell, v_min)
+                if not cmd.fitted and cfg.emergency and not emergency[i]:
                     emergency[i] = True  # no loiter circle fits: the emergency cell
                     cell = self._emergency_cell(i, mean[i], cov[i], known[i])
                     all_cells[i] = cell
                     if not cell.collapsed:
                         cmd = self._unicycle(p, float(heading[i]), aim, cell, v_min)
-                if emergency[i] and cfg.escape_turn and v_min == 0.0:
-                    way = _goal - p  # away from them (along the heading right above)
-                    cmd = escape_command(p, float(heading[i]), way, cell.polygon,
-                                         cfg.v_max, cfg.omega_max, cfg.dt)
-                    if not cmd.fitted:  # no arc stays in the cell: the one that gains room
-                        v, omega = self._clear_away(p, float(heading[i]), way,
-                                                    mean[i, cell.neighbours, :2])
-                        cmd = replace(cmd, v=v, omega=omega)
                 commands[i, :2] = (cmd.v, cmd.omega)
                 cones[i] = cmd.cone
                 fitted[i] = cmd.fitted

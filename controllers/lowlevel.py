@@ -1000,16 +1000,14 @@ def _cone_hulls(xs: np.ndarray, thetas: Sequence[float], ys: np.ndarray, n: int)
     from its own numbers (math.cos, math.sin, math.hypot on floats), the disc polygons'
     vertices for all at once."""
     k_poses = len(thetas)
-    centres = np.empty((k_poses, 2))  # of the discs; their radii, directions to the tangents
-    radii = np.empty(k_poses)
-    cs = np.empty((k_poses, 2))
+    radii = [1.0] * k_poses  # of the discs (their centres are the goals y), and the directions
+    cs = [(1.0, 0.0)] * k_poses  # from their centres to their tangent points
     kind = [0] * k_poses  # 0: a disc without x (the goal behind), 1: with x, 2: a segment
     for k, ((x0, x1), theta, (y0, y1)) in enumerate(zip(xs.tolist(), thetas, ys.tolist(),
                                                         strict=True)):  # fmt: skip
         hx, hy = math.cos(theta), math.sin(theta)
         dx, dy = y0 - x0, y1 - x1
         along = hx * dx + hy * dy
-        centres[k] = (y0, y1)
         if along <= 0.0:  # the disc about y through x: its tangent point is x
             ux, uy, norm = -dx, -dy, math.hypot(dx, dy)
         else:
@@ -1021,13 +1019,14 @@ def _cone_hulls(xs: np.ndarray, thetas: Sequence[float], ys: np.ndarray, n: int)
             ux, uy = w0 - y0, w1 - y1
             kind[k] = 1
         radii[k] = norm
-        cs[k] = (ux / norm, uy / norm) if norm > 0.0 else (1.0, 0.0)
+        if norm > 0.0:
+            cs[k] = (ux / norm, uy / norm)
     kinds = np.array(kind)
     size = n + 1 if 1 in kind else n if 0 in kind else 2
     out = np.empty((k_poses, size, 2))
     disc = np.flatnonzero(kinds != 2)
     if len(disc):
-        vertices = _polygons_vertices(centres[disc], radii[disc], n, cs[disc])
+        vertices = _polygons_vertices(ys[disc], np.array(radii)[disc], n, np.array(cs)[disc])
         with_x = kinds[disc] == 1
         first, alone = disc[with_x], disc[~with_x]
         if len(first):
