@@ -1521,24 +1521,13 @@ def _largest_scale(normals: np.ndarray, slack: np.ndarray, hull: np.ndarray) -> 
     return float(np.min(room[binding] / support[binding]))
 
 
-#: the supports' products of :func:`_largest_scales`, kept from call to call (per thread)
-_SUPPORT_SCRATCH = threading.local()
-
-
 def _largest_scales(normals: np.ndarray, slack: np.ndarray, hulls: np.ndarray) -> np.ndarray:
     """:func:`_largest_scale` of K agents at once: normals (K, E, 2) and slack (K, E) padded
     (zero normals and +inf slack past an agent's edges), ``hulls`` (K, H, 2) the hulls of
     :func:`_cone_hulls` (minus x, padded by repeating a hull's last point: the maximum is the
     same). Every number as the one-agent function computes it (the supports a stacked matrix
     product)."""
-    shape = (len(hulls), normals.shape[1], hulls.shape[1])
-    products = getattr(_SUPPORT_SCRATCH, "products", None)
-    if products is None or products.size < math.prod(shape):
-        products = _SUPPORT_SCRATCH.products = np.empty(max(math.prod(shape), 1 << 16))
-    # (K, E, H) in a buffer kept from call to call (a fresh one costs new pages every call)
-    products = np.matmul(normals, hulls.transpose(0, 2, 1),
-                         out=products[: math.prod(shape)].reshape(shape))  # fmt: skip
-    support = np.max(products, axis=2)  # (K, E) H_k
+    support = np.max(normals @ hulls.transpose(0, 2, 1), axis=2)  # (K, E) H_k
     room = slack - 2.0 * DEGENERATE_RADIUS_M
     binding = support > room
     lam = np.min(np.where(binding, room / np.where(binding, support, 1.0), np.inf), axis=1)
