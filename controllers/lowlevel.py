@@ -165,7 +165,6 @@ from __future__ import annotations
 
 import functools
 import math
-import threading
 from collections.abc import Sequence
 from dataclasses import dataclass
 from itertools import pairwise
@@ -399,36 +398,12 @@ def _far_pieces(h, lo, span, bounds=None):
     return out
 
 
-#: the (rows, 24) scratch arrays of :func:`_far_rule`, kept from call to call (per thread)
-_FAR_SCRATCH = threading.local()
-
-
-def _far_scratch(rows: int) -> list[np.ndarray]:
-    """Three (rows, 24) arrays for :func:`_far_rule`: views of buffers kept from call to call,
-    so that its temporaries (too large for the allocator's cache) do not cost fresh pages."""
-    buffers = getattr(_FAR_SCRATCH, "buffers", None)
-    if buffers is None or len(buffers[0]) < rows:
-        size = max(rows, _FAR_ROWS + 256)
-        buffers = _FAR_SCRATCH.buffers = [np.empty((size, len(_GL_X))) for _ in range(3)]
-    return [b[:rows] for b in buffers]
-
-
 def _far_rule(h, lo, span, bounds):
-    """:func:`_far_pieces` of the cells of ``bounds`` (their rows, from 0), all at once. The
-    integrand exp(-t (s - t/2)) / (s² + h²) at the rule's nodes is computed in place in the
-    scratch arrays, operation by operation as numpy evaluates the expression (the same bits)."""
+    """:func:`_far_pieces` of the cells of ``bounds`` (their rows, from 0), all at once."""
     span = np.minimum(span, 2.0 * _GL_TAIL / (lo + np.sqrt(lo * lo + 2.0 * _GL_TAIL)))
-    t, s, f = _far_scratch(len(h))
-    np.multiply(span[:, None], _GL_X, out=t)  # the outer product
-    np.add(t, lo[:, None], out=s)
-    np.multiply(t, 0.5, out=f)
-    np.subtract(s, f, out=f)
-    np.multiply(t, f, out=f)
-    np.negative(f, out=f)  # (-t) (s - t/2): the sign of a product is exact
-    np.exp(f, out=f)
-    np.multiply(s, s, out=s)
-    np.add(s, (h * h)[:, None], out=s)
-    np.divide(f, s, out=f)
+    t = np.multiply.outer(span, _GL_X)
+    s = t + lo[:, None]
+    f = np.exp(-t * (s - 0.5 * t)) / (s * s + (h * h)[:, None])
     rule = np.empty(len(f))
     for a, b in pairwise(bounds.tolist()):
         if b > a:
