@@ -723,9 +723,7 @@ def weighted_centroids(cells: Sequence[BaseGeometry], goals_xy, sigma_m: float,
     box = shapely.bounds(geoms)
     areas = shapely.area(geoms)
     simple = (shapely.get_type_id(geoms) == 3) & (shapely.get_num_interior_rings(geoms) == 0)
-    plain = np.flatnonzero(simple)  # valid if strictly convex, else as GEOS finds them
-    unsure = plain[~_strictly_convex(geoms[plain])]
-    simple[unsure] = shapely.is_valid(geoms[unsure])
+    simple &= shapely.is_valid(geoms)
     sizes = np.array([math.hypot(w, h) for w, h in zip((box[:, 2] - box[:, 0]).tolist(),
                                                          (box[:, 3] - box[:, 1]).tolist(),
                                                          strict=True)])  # fmt: skip
@@ -783,42 +781,6 @@ def weighted_centroids(cells: Sequence[BaseGeometry], goals_xy, sigma_m: float,
         else:
             out[k] = centroids[row]
     return out
-
-
-#: a turn whose sine is below this (relative to the edges' lengths) is not surely a turn
-_STRICT_TURN = 1e-9
-
-
-def _strictly_convex(polygons: np.ndarray) -> np.ndarray:
-    """(K,) bool: which polygons without holes are surely strictly convex, hence simple and valid
-    (as shapely.is_valid would find them, at a fraction of its cost): finite coordinates, at
-    least 3 edges, every turn between consecutive edges of the same sign with a sine above
-    ``_STRICT_TURN`` (far beyond the rounding of the cross products), and the edges' direction
-    turning round once (it passes the direction +x once for left turns, as the edges' y goes
-    from < 0 to >= 0, mirrored for right turns; turns below π cannot pass it twice). False
-    only means "not sure"."""
-    k_polys = len(polygons)
-    if not k_polys:
-        return np.zeros(0, bool)
-    coords, which = shapely.get_coordinates(polygons, return_index=True)
-    finite = np.bincount(which, ~np.isfinite(coords).all(axis=1), k_polys) == 0
-    edge = np.flatnonzero(which[:-1] == which[1:])  # coords[m] -> coords[m + 1]
-    ex, ey = coords[edge + 1, 0] - coords[edge, 0], coords[edge + 1, 1] - coords[edge, 1]
-    poly = which[edge]
-    counts = np.bincount(poly, minlength=k_polys)
-    starts = np.cumsum(counts) - counts
-    nxt = np.arange(1, len(edge) + 1)
-    filled = counts > 0
-    nxt[(starts + counts - 1)[filled]] = starts[filled]  # the last edge turns into the first
-    fx, fy = ex[nxt], ey[nxt]
-    cross = ex * fy - ey * fx
-    bound = _STRICT_TURN * (np.abs(ex) + np.abs(ey)) * (np.abs(fx) + np.abs(fy))
-    left = np.bincount(poly, cross > bound, k_polys) == counts
-    right = np.bincount(poly, cross < -bound, k_polys) == counts
-    up = np.bincount(poly, (ey < 0.0) & (fy >= 0.0), k_polys)
-    down = np.bincount(poly, (ey > 0.0) & (fy <= 0.0), k_polys)
-    once = np.where(left, up, down) == 1
-    return finite & (counts >= 3) & (left | right) & once
 
 
 def _simple_edges(polygons: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
