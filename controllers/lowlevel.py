@@ -702,12 +702,15 @@ def weighted_centroids(cells: Sequence[BaseGeometry], goals_xy, sigma_m: float,
     segments) and those whose closed form falls back on the quadrature are done one by one.
     """
     cells = list(cells)
-    for cell in cells:
-        if not isinstance(cell, BaseGeometry):
-            raise TypeError(f"cell must be a shapely geometry, not {type(cell).__name__}")
-        if cell.is_empty:
-            raise ValueError("cell is empty")
     k_cells = len(cells)
+    geoms = np.empty(k_cells, dtype=object)
+    geoms[:] = cells
+    if not all(isinstance(cell, BaseGeometry) for cell in cells) or shapely.is_empty(geoms).any():
+        for cell in cells:  # the first bad one, as one by one
+            if not isinstance(cell, BaseGeometry):
+                raise TypeError(f"cell must be a shapely geometry, not {type(cell).__name__}")
+            if cell.is_empty:
+                raise ValueError("cell is empty")
     goals = np.asarray(goals_xy, dtype=float)
     if goals.shape != (k_cells, 2):
         raise ValueError(f"goals_xy must have shape ({k_cells}, 2), not {goals.shape}")
@@ -718,8 +721,6 @@ def weighted_centroids(cells: Sequence[BaseGeometry], goals_xy, sigma_m: float,
     out = np.empty((k_cells, 2))
     if not k_cells:
         return out
-    geoms = np.empty(k_cells, dtype=object)
-    geoms[:] = cells
     box = shapely.bounds(geoms)
     areas = shapely.area(geoms)
     simple = (shapely.get_type_id(geoms) == 3) & (shapely.get_num_interior_rings(geoms) == 0)
@@ -918,7 +919,7 @@ def vertical_brake(
     z_min = np.asarray(z_min, dtype=float)
     if z.ndim != 1 or z_min.shape not in ((), z.shape):
         raise ValueError(f"z must be (N,) and z_min scalar or (N,), got {z.shape}, {z_min.shape}")
-    if np.any(np.isnan(z)) or np.any(np.isnan(z_min)) or not np.all(np.isfinite(z)):
+    if not np.isfinite(z).all() or np.isnan(z_min).any():
         raise ValueError("z must be finite and z_min not NaN")
     b_max = sink_open - sink_min
     k_pz = sink_open / r_sv  # report: k_pz = -v̄_z / R_sv
@@ -1238,13 +1239,15 @@ def unicycle_commands(
     if xs.shape != (k, 2) or goals.shape != (k, 2) or thetas.shape != (k,):
         raise ValueError(f"x and goal (K, 2), theta (K,) for K = {k} cells, not {xs.shape}, "
                          f"{goals.shape}, {thetas.shape}")  # fmt: skip
-    for name, value in (("x", xs), ("goal", goals), ("theta", thetas)):
-        if not np.isfinite(value).all():
-            raise ValueError(f"{name} must be finite")
+    if not (np.isfinite(xs).all() and np.isfinite(goals).all() and np.isfinite(thetas).all()):
+        for name, value in (("x", xs), ("goal", goals), ("theta", thetas)):
+            if not np.isfinite(value).all():
+                raise ValueError(f"{name} must be finite")
     gains, max_iter, tol_m = _unicycle_gains(k_v, k_omega, v_max, omega_max, max_iter, tol_m)
-    for cell in cells:
-        if not isinstance(cell, BaseGeometry):
-            raise TypeError(f"cell must be a shapely geometry, not {type(cell).__name__}")
+    if not all(isinstance(cell, BaseGeometry) for cell in cells):
+        for cell in cells:
+            if not isinstance(cell, BaseGeometry):
+                raise TypeError(f"cell must be a shapely geometry, not {type(cell).__name__}")
     return _fitted_commands(xs, thetas.tolist(), goals, list(cells), gains, max_iter, tol_m,
                             lazy_cones)  # fmt: skip
 
