@@ -803,6 +803,9 @@ def _simple_edges(polygons: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndar
         rx, ry = x[ends[k] : ends[k + 1]], y[ends[k] : ends[k + 1]]
         ccw[k] = float(np.dot(rx[:-1], ry[1:]) - np.dot(rx[1:], ry[:-1])) > 0.0
     counts = np.diff(ends) - 1  # a closed ring of L + 1 points has L edges
+    if ccw.all():  # every ring read forward (the Voronoi cells' case): its edges in order
+        edge = np.flatnonzero(same)
+        return coords[edge], coords[edge + 1], counts
     polygon = np.repeat(np.arange(k_polys), counts)
     local = np.arange(len(polygon)) - np.repeat(np.cumsum(counts) - counts, counts)
     lo, hi = ends[:-1][polygon], ends[1:][polygon]
