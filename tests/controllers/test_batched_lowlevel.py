@@ -7,7 +7,8 @@ batching (tests/controllers/oracle_lowlevel.py), within 1e-9 m:
 - ``unicycle_commands`` and the one-agent ``unicycle_command`` built on it (the cone fitted by
   the closed form or the bisection, the cone itself), agents inside and outside their cells,
   goals at the agent and straight ahead; the minimum-speed command, the cone and the
-  half-planes of a cell, which share its code."""
+  half-planes of a cell, which share its code; the stacked hulls of the cones the pull-back
+  scales, to the bit."""
 
 from __future__ import annotations
 
@@ -209,3 +210,27 @@ def test_a_batch_larger_than_one_group_equals_the_oracle():
     batched = weighted_centroids(list(cells), np.array(goals), 31.6)
     expected = np.array([oracle_centroid(c, g, 31.6) for c, g in zip(cells, goals, strict=True)])
     assert np.abs(batched - expected).max() <= TOL_M
+
+
+def test_the_stacked_cone_hulls_equal_the_oracle_to_the_bit():
+    """lowlevel._cone_hulls (the hulls of the λ = 1 cones, minus x, stacked and padded by their
+    last point) against the oracle's one-pose hulls: goals ahead of the agent, behind it, and
+    straight ahead (a segment), mixed in one batch and alone, to the bit."""
+    from controllers.lowlevel import _cone_hulls
+
+    rng = np.random.default_rng(17)
+    for trial in range(200):
+        k = int(rng.integers(1, 12))
+        xs = rng.uniform(-3000.0, 3000.0, (k, 2))
+        thetas = rng.uniform(-4.0, 4.0, k)
+        ahead = np.column_stack([np.cos(thetas), np.sin(thetas)]) * rng.uniform(0.1, 40.0, (k, 1))
+        goals = xs + rng.normal(0.0, 30.0, (k, 2))
+        kinds = rng.choice(["drawn", "ahead", "behind"], k) if trial % 4 else np.full(k, "ahead")
+        goals[kinds == "ahead"] = (xs + ahead)[kinds == "ahead"]
+        goals[kinds == "behind"] = (xs - ahead)[kinds == "behind"]
+        hulls = _cone_hulls(xs, thetas.tolist(), goals, 64)
+        for j in range(k):
+            expected = oracle_lowlevel._cone_hull(xs[j], float(thetas[j]), goals[j], 64) - xs[j]
+            got = hulls[j]
+            assert np.array_equal(got[: len(expected)], expected)
+            assert (got[len(expected) :] == expected[-1]).all()  # the padding: the last point
