@@ -1025,23 +1025,27 @@ def _cone_hulls(xs: np.ndarray, thetas: Sequence[float], ys: np.ndarray, n: int)
         radii[k] = norm
         if norm > 0.0:
             cs[k] = (ux / norm, uy / norm)
-    kinds = np.array(kind)
     size = n + 1 if 1 in kind else n if 0 in kind else 2
     out = np.empty((k_poses, size, 2))
-    disc = np.flatnonzero(kinds != 2)
-    if len(disc):
-        vertices = _polygons_vertices(ys[disc], np.array(radii)[disc], n, np.array(cs)[disc])
-        with_x = kinds[disc] == 1
-        first, alone = disc[with_x], disc[~with_x]
-        if len(first):
-            out[first, 0] = xs[first]
-            out[first, 1:] = vertices[with_x]
-        if len(alone):
-            out[alone, :n] = vertices[~with_x]
-            out[alone, n:] = vertices[~with_x][:, -1:]
-    segment = np.flatnonzero(kinds == 2)
-    out[segment, 0] = xs[segment]
-    out[segment, 1:] = ys[segment][:, None, :]
+    if 2 not in kind and 0 not in kind:  # every cone with its triangle (the usual case)
+        out[:, 0] = xs
+        out[:, 1:] = _polygons_vertices(ys, np.array(radii), n, np.array(cs))
+    else:
+        kinds = np.array(kind)
+        disc = np.flatnonzero(kinds != 2)
+        if len(disc):
+            vertices = _polygons_vertices(ys[disc], np.array(radii)[disc], n, np.array(cs)[disc])
+            with_x = kinds[disc] == 1
+            first, alone = disc[with_x], disc[~with_x]
+            if len(first):
+                out[first, 0] = xs[first]
+                out[first, 1:] = vertices[with_x]
+            if len(alone):
+                out[alone, :n] = vertices[~with_x]
+                out[alone, n:] = vertices[~with_x][:, -1:]
+        segment = np.flatnonzero(kinds == 2)
+        out[segment, 0] = xs[segment]
+        out[segment, 1:] = ys[segment][:, None, :]
     out -= xs[:, None, :]
     return out
 
@@ -1335,14 +1339,19 @@ def _fitted_commands(xs, thetas, goals, cells, gains, max_iter, tol_m, lazy_cone
                 lam, cone, iterations = _pull_back(x, theta, goal, region, dist, max_iter, tol_m)
             done[k] = _turn_or_go(x, theta, goal, lam, cone, iterations, gains)
     if scale:  # the pulled-back goals x + λ (goal - x) at once, each one's law on its floats
-        x_s, goal_s, theta_s = xs[scale], goals[scale], [thetas[k] for k in scale]
-        lams = _largest_scales(normals[scale], room[scale], _cone_hulls(x_s, theta_s, goal_s, 64))
+        if len(scale) == count:  # every agent (the usual case): no copies
+            x_s, goal_s, theta_s, normals_s, room_s = xs, goals, thetas, normals, room
+        else:
+            x_s, goal_s, theta_s = xs[scale], goals[scale], [thetas[k] for k in scale]
+            normals_s, room_s = normals[scale], room[scale]
+        lams = _largest_scales(normals_s, room_s, _cone_hulls(x_s, theta_s, goal_s, 64))
         pulled = x_s + lams[:, None] * (goal_s - x_s)
-        fits = (lams * np.array([dists[k] for k in scale])
-                >= np.minimum([dists[k] for k in scale], tol_m)).tolist()  # fmt: skip
-        targets = np.where(np.array(fits)[:, None], pulled, goal_s)
-        laws = _laws(x_s.tolist(), theta_s, targets.tolist(), *gains)
         ends = pulled.copy()  # the cones' goals (arrays of their own)
+        fits = [lam * dists[k] >= min(dists[k], tol_m) for k, lam in zip(scale, lams.tolist(),
+                                                                          strict=True)]  # fmt: skip
+        targets = [p if fit else g for p, g, fit in zip(pulled.tolist(), goal_s.tolist(), fits,
+                                                          strict=True)]  # fmt: skip
+        laws = _laws(x_s.tolist(), theta_s, targets, *gains)
         for j, (k, fit, (v, omega)) in enumerate(zip(scale, fits, laws, strict=True)):
             x = xs[k]
             if fit:
