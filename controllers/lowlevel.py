@@ -745,7 +745,7 @@ def weighted_centroids(cells: Sequence[BaseGeometry], goals_xy, sigma_m: float,
         batch = np.flatnonzero(rest).tolist()
         if not batch:
             return out
-        a_all, b_all, counts = _simple_edges(geoms[batch])
+        a_all, b_all, counts = _simple_edges(geoms if len(batch) == k_cells else geoms[batch])
         ends = np.cumsum(counts).tolist()
     else:
         batch, rings_of, ring_of_simple = [], [], []  # cells for the closed form; their rings
@@ -776,11 +776,10 @@ def weighted_centroids(cells: Sequence[BaseGeometry], goals_xy, sigma_m: float,
         first, last = (ends[lo - 1] if lo else 0), ends[hi - 1]
         centroids[lo:hi] = _closed_forms(a_all[first:last], b_all[first:last], counts[lo:hi],
                                          goals[batch[lo:hi]], sigma, tols[lo:hi])  # fmt: skip
-    for row, k in enumerate(batch):
-        if np.isnan(centroids[row, 0]):
-            out[k] = _quadrature(cells[k], goals[k], sigma, rtol, sizes[k], origins[k])
-        else:
-            out[k] = centroids[row]
+    out[batch] = centroids
+    for row in np.flatnonzero(np.isnan(centroids[:, 0])).tolist():
+        k = batch[row]
+        out[k] = _quadrature(cells[k], goals[k], sigma, rtol, sizes[k], origins[k])
     return out
 
 
