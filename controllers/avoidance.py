@@ -380,8 +380,7 @@ class Avoidance:
         if weighted:
             agents = [steer[k][0] for k in weighted]
             centroids[agents] = weighted_centroids([steer[k][1].polygon for k in weighted],
-                                                   np.array([steer[k][2] for k in weighted]),
-                                                   cfg.pdf_sigma_m)  # fmt: skip
+                                                   used[agents], cfg.pdf_sigma_m)  # their goals
         if cfg.kind == "unicycle" and v_min == 0.0 and steer:
             # the unicycle law of every agent that can stop, at once; then the escapes
             agents = [i for i, _, _ in steer]

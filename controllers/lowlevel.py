@@ -572,14 +572,19 @@ def _closed_forms(a: np.ndarray, b: np.ndarray, counts: np.ndarray, goals: np.nd
     sums[1], sums[2] = ty[edge] * mom, -tx[edge] * mom  # first moment: outward normal * mom
     sx, sy = sums[1], sums[2]
     piece_bounds = np.searchsorted(pc, np.arange(k_cells + 1))
-    mass, cx, cy = np.empty(k_cells), np.empty(k_cells), np.empty(k_cells)
-    for c, (p0, p1) in enumerate(pairwise(piece_bounds.tolist())):
+    mass_l, cx_l, cy_l = [], [], []
+    for w_c, p0, p1 in zip(wind.tolist(), piece_bounds[:-1].tolist(), piece_bounds[1:].tolist(),
+                           strict=True):  # fmt: skip
         m_sum, sx_sum, sy_sum = np.add.reduce(sums[:, p0:p1], axis=1).tolist()
-        mass[c] = m_c = float(wind[c]) + m_sum  # wind != 0 only with absolute weights
+        m_c = w_c + m_sum  # wind != 0 only with absolute weights
+        mass_l.append(m_c)
         if m_c > 0.0 and math.isfinite(m_c):
-            cx[c], cy[c] = -sx_sum / m_c, -sy_sum / m_c  # centroid - goal, in σ
+            cx_l.append(-sx_sum / m_c)  # centroid - goal, in σ
+            cy_l.append(-sy_sum / m_c)
         else:
-            cx[c] = cy[c] = 0.0
+            cx_l.append(0.0)
+            cy_l.append(0.0)
+    mass, cx, cy = np.array(mass_l), np.array(cx_l), np.array(cy_l)
     # rounding error bound of the centroid: the terms (relative _TERM_RTOL), the weights (their
     # exponents carry the absolute error exp_err), the dropped pieces (each below its weight)
     c_norm = np.hypot(cx, cy)
