@@ -72,6 +72,21 @@ the 2-core machine shared with two other jobs (load about 2.7):
 (the run metrics bit-identical with the oracle at both N; the guidance was 192 and 123 in the
 table above. On this shared machine the 13-agent guidance figure moves by some 20 % from
 run to run.)
+
+After cutting the avoidance's per-agent Python overhead (the cone hulls built stacked, the
+pulled-back goals and the laws on floats, the batched commands stored at once, the checks in
+fewer passes; results unchanged to the bit), ``--sizes 13,100 --repeat 3``, 2026-12-18, three
+runs interleaved with runs of the code before (median of each column; the machine shared,
+load about 2), µs per agent-step, "rest" the avoidance minus its parts:
+
+    N     code    avoidance   cells  centroid  unicycle  rest
+    13    before  211         49     89        51        21
+    13    after   187         48     84        40        14
+    100   before  119         23     53        34        10
+    100   after   106         24     52        25        5
+
+(the centroid is bound by its special functions and the far pieces' 24-point rule, numpy
+calls on arrays of thousands of elements: it barely moves.)
 """
 
 from __future__ import annotations
