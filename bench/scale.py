@@ -90,6 +90,21 @@ the range over the runs the other jobs did not visibly disturb:
 thirds of the time before went into checking all N² beliefs for NaN, now only the known ones
 gathered for the cells; at 13 agents most of what remains is the fixed cost of some 200 numpy
 calls on arrays of a few dozen pairs.)
+
+After cutting the avoidance's per-agent Python overhead (the cone hulls built stacked, the
+pulled-back goals and the laws on floats, the batched commands stored at once, the checks in
+fewer passes; results unchanged to the bit), ``--sizes 13,100 --repeat 3``, 2026-12-18, three
+runs interleaved with runs of the code before (median of each column; the machine shared,
+load about 2), µs per agent-step, "rest" the avoidance minus its parts:
+
+    N     code    avoidance   cells  centroid  unicycle  rest
+    13    before  211         49     89        51        21
+    13    after   187         48     84        40        14
+    100   before  119         23     53        34        10
+    100   after   106         24     52        25        5
+
+(the centroid is bound by its special functions and the far pieces' 24-point rule, numpy
+calls on arrays of thousands of elements: it barely moves.)
 """
 
 from __future__ import annotations

@@ -572,14 +572,19 @@ def _closed_forms(a: np.ndarray, b: np.ndarray, counts: np.ndarray, goals: np.nd
     sums[1], sums[2] = ty[edge] * mom, -tx[edge] * mom  # first moment: outward normal * mom
     sx, sy = sums[1], sums[2]
     piece_bounds = np.searchsorted(pc, np.arange(k_cells + 1))
-    mass, cx, cy = np.empty(k_cells), np.empty(k_cells), np.empty(k_cells)
-    for c, (p0, p1) in enumerate(pairwise(piece_bounds.tolist())):
+    mass_l, cx_l, cy_l = [], [], []
+    for w_c, p0, p1 in zip(wind.tolist(), piece_bounds[:-1].tolist(), piece_bounds[1:].tolist(),
+                           strict=True):  # fmt: skip
         m_sum, sx_sum, sy_sum = np.add.reduce(sums[:, p0:p1], axis=1).tolist()
-        mass[c] = m_c = float(wind[c]) + m_sum  # wind != 0 only with absolute weights
+        m_c = w_c + m_sum  # wind != 0 only with absolute weights
+        mass_l.append(m_c)
         if m_c > 0.0 and math.isfinite(m_c):
-            cx[c], cy[c] = -sx_sum / m_c, -sy_sum / m_c  # centroid - goal, in σ
+            cx_l.append(-sx_sum / m_c)  # centroid - goal, in σ
+            cy_l.append(-sy_sum / m_c)
         else:
-            cx[c] = cy[c] = 0.0
+            cx_l.append(0.0)
+            cy_l.append(0.0)
+    mass, cx, cy = np.array(mass_l), np.array(cx_l), np.array(cy_l)
     # rounding error bound of the centroid: the terms (relative _TERM_RTOL), the weights (their
     # exponents carry the absolute error exp_err), the dropped pieces (each below its weight)
     c_norm = np.hypot(cx, cy)
@@ -702,12 +707,15 @@ def weighted_centroids(cells: Sequence[BaseGeometry], goals_xy, sigma_m: float,
     segments) and those whose closed form falls back on the quadrature are done one by one.
     """
     cells = list(cells)
-    for cell in cells:
-        if not isinstance(cell, BaseGeometry):
-            raise TypeError(f"cell must be a shapely geometry, not {type(cell).__name__}")
-        if cell.is_empty:
-            raise ValueError("cell is empty")
     k_cells = len(cells)
+    geoms = np.empty(k_cells, dtype=object)
+    geoms[:] = cells
+    if not all(isinstance(cell, BaseGeometry) for cell in cells) or shapely.is_empty(geoms).any():
+        for cell in cells:  # the first bad one, as one by one
+            if not isinstance(cell, BaseGeometry):
+                raise TypeError(f"cell must be a shapely geometry, not {type(cell).__name__}")
+            if cell.is_empty:
+                raise ValueError("cell is empty")
     goals = np.asarray(goals_xy, dtype=float)
     if goals.shape != (k_cells, 2):
         raise ValueError(f"goals_xy must have shape ({k_cells}, 2), not {goals.shape}")
@@ -718,8 +726,6 @@ def weighted_centroids(cells: Sequence[BaseGeometry], goals_xy, sigma_m: float,
     out = np.empty((k_cells, 2))
     if not k_cells:
         return out
-    geoms = np.empty(k_cells, dtype=object)
-    geoms[:] = cells
     box = shapely.bounds(geoms)
     areas = shapely.area(geoms)
     simple = (shapely.get_type_id(geoms) == 3) & (shapely.get_num_interior_rings(geoms) == 0)
@@ -744,7 +750,7 @@ def weighted_centroids(cells: Sequence[BaseGeometry], goals_xy, sigma_m: float,
         batch = np.flatnonzero(rest).tolist()
         if not batch:
             return out
-        a_all, b_all, counts = _simple_edges(geoms[batch])
+        a_all, b_all, counts = _simple_edges(geoms if len(batch) == k_cells else geoms[batch])
         ends = np.cumsum(counts).tolist()
     else:
         batch, rings_of, ring_of_simple = [], [], []  # cells for the closed form; their rings
@@ -775,11 +781,10 @@ def weighted_centroids(cells: Sequence[BaseGeometry], goals_xy, sigma_m: float,
         first, last = (ends[lo - 1] if lo else 0), ends[hi - 1]
         centroids[lo:hi] = _closed_forms(a_all[first:last], b_all[first:last], counts[lo:hi],
                                          goals[batch[lo:hi]], sigma, tols[lo:hi])  # fmt: skip
-    for row, k in enumerate(batch):
-        if np.isnan(centroids[row, 0]):
-            out[k] = _quadrature(cells[k], goals[k], sigma, rtol, sizes[k], origins[k])
-        else:
-            out[k] = centroids[row]
+    out[batch] = centroids
+    for row in np.flatnonzero(np.isnan(centroids[:, 0])).tolist():
+        k = batch[row]
+        out[k] = _quadrature(cells[k], goals[k], sigma, rtol, sizes[k], origins[k])
     return out
 
 
@@ -802,6 +807,9 @@ def _simple_edges(polygons: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndar
         rx, ry = x[ends[k] : ends[k + 1]], y[ends[k] : ends[k + 1]]
         ccw[k] = float(np.dot(rx[:-1], ry[1:]) - np.dot(rx[1:], ry[:-1])) > 0.0
     counts = np.diff(ends) - 1  # a closed ring of L + 1 points has L edges
+    if ccw.all():  # every ring read forward (the Voronoi cells' case): its edges in order
+        edge = np.flatnonzero(same)
+        return coords[edge], coords[edge + 1], counts
     polygon = np.repeat(np.arange(k_polys), counts)
     local = np.arange(len(polygon)) - np.repeat(np.cumsum(counts) - counts, counts)
     lo, hi = ends[:-1][polygon], ends[1:][polygon]
@@ -918,7 +926,7 @@ def vertical_brake(
     z_min = np.asarray(z_min, dtype=float)
     if z.ndim != 1 or z_min.shape not in ((), z.shape):
         raise ValueError(f"z must be (N,) and z_min scalar or (N,), got {z.shape}, {z_min.shape}")
-    if np.any(np.isnan(z)) or np.any(np.isnan(z_min)) or not np.all(np.isfinite(z)):
+    if not np.isfinite(z).all() or np.isnan(z_min).any():
         raise ValueError("z must be finite and z_min not NaN")
     b_max = sink_open - sink_min
     k_pz = sink_open / r_sv  # report: k_pz = -v̄_z / R_sv
@@ -962,6 +970,13 @@ def _discs_vertices(centres: np.ndarray, radii: np.ndarray, n: int, tangent_at: 
         ux, uy = tangent[0] - centre[0], tangent[1] - centre[1]
         norm = math.hypot(ux, uy)
         cs[k] = (ux / norm, uy / norm) if norm > 0.0 else (1.0, 0.0)
+    return _polygons_vertices(centres, radii, n, cs)
+
+
+def _polygons_vertices(centres: np.ndarray, radii: np.ndarray, n: int, cs: np.ndarray
+                       ) -> np.ndarray:  # fmt: skip
+    """(K, n, 2): the vertices of :func:`_discs_vertices` given each disc's unit direction
+    (cos, sin) (K, 2) from its centre to its tangent point."""
     cos_k, sin_k = _unit_polygon(n)
     c, s = cs[:, :1], cs[:, 1:]
     scale = radii[:, None]
@@ -979,44 +994,64 @@ def _disc(centre: np.ndarray, radius: float, n: int, tangent_at: np.ndarray) -> 
 
 def _cone_hull(x: np.ndarray, theta: float, y: np.ndarray, n: int) -> np.ndarray:
     """Points whose convex hull contains :func:`ice_cream_cone` (x, θ, y) up to its degenerate
-    buffers of DEGENERATE_RADIUS_M: x with the vertices of the disc polygon (the triangle's w lies
-    on the disc's tangent edge and y at its centre), or x and y for a segment. They scale about
-    x with the goal: the hull for x + λ (y - x) is x + λ (hull - x)."""
-    return _cone_hulls([(x, theta, y)], n)[0]
+    buffers of DEGENERATE_RADIUS_M, minus x: x with the vertices of the disc polygon (the
+    triangle's w lies on the disc's tangent edge and y at its centre), the disc alone when the
+    goal is behind, or x and y for a segment. They scale about x with the goal: the hull for
+    x + λ (y - x) is λ times these. One cone of :func:`_cone_hulls`."""
+    return _cone_hulls(x[None, :], [theta], y[None, :], n)[0]
 
 
-def _cone_hulls(poses: Sequence[tuple[np.ndarray, float, np.ndarray]], n: int
-                ) -> list[np.ndarray]:  # fmt: skip
-    """:func:`_cone_hull` of K (x, θ, y): each one's shape from its own numbers, the disc
-    polygons' vertices for all at once."""
-    out: list[np.ndarray | None] = [None] * len(poses)
-    discs: list[tuple[int, np.ndarray, float, np.ndarray, bool]] = []  # (k, c, r, tangent, x?)
-    for k, (x, theta, y) in enumerate(poses):
+def _cone_hulls(xs: np.ndarray, thetas: Sequence[float], ys: np.ndarray, n: int) -> np.ndarray:
+    """(K, H, 2): the points of :func:`_cone_hull` of K (x, θ, y), minus x, stacked: H = n + 1
+    if any cone has its triangle, else n if any has a disc, else 2; a shorter set padded by
+    repeating its last point (their maximum along any direction is the same). Each cone's shape
+    from its own numbers (math.cos, math.sin, math.hypot on floats), the disc polygons'
+    vertices for all at once."""
+    k_poses = len(thetas)
+    radii = [1.0] * k_poses  # of the discs (their centres are the goals y), and the directions
+    cs = [(1.0, 0.0)] * k_poses  # from their centres to their tangent points
+    kind = [0] * k_poses  # 0: a disc without x (the goal behind), 1: with x, 2: a segment
+    for k, ((x0, x1), theta, (y0, y1)) in enumerate(zip(xs.tolist(), thetas, ys.tolist(),
+                                                        strict=True)):  # fmt: skip
         hx, hy = math.cos(theta), math.sin(theta)
-        dx, dy = float(y[0] - x[0]), float(y[1] - x[1])
+        dx, dy = y0 - x0, y1 - x1
         along = hx * dx + hy * dy
-        if along <= 0.0:
-            discs.append((k, y, math.hypot(dx, dy), x, False))
-            continue
-        w = np.array([x[0] + along * hx, x[1] + along * hy])
-        off = math.hypot(float(y[0] - w[0]), float(y[1] - w[1]))
-        if off <= DEGENERATE_RADIUS_M:
-            out[k] = np.stack([x, y])
-            continue
-        discs.append((k, y, off, w, True))
-    if discs:
-        vertices = _discs_vertices(np.array([d[1] for d in discs]),
-                                   np.array([d[2] for d in discs]), n,
-                                   np.array([d[3] for d in discs]))  # fmt: skip
-        for (k, _, _, _, with_x), disc in zip(discs, vertices, strict=True):
-            if with_x:
-                hull = np.empty((n + 1, 2))
-                hull[0] = poses[k][0]
-                hull[1:] = disc
-                out[k] = hull
-            else:
-                out[k] = disc
-    return out  # type: ignore[return-value]
+        if along <= 0.0:  # the disc about y through x: its tangent point is x
+            ux, uy, norm = -dx, -dy, math.hypot(dx, dy)
+        else:
+            w0, w1 = x0 + along * hx, x1 + along * hy
+            norm = math.hypot(y0 - w0, y1 - w1)  # = |w - y|, hypot ignores the signs
+            if norm <= DEGENERATE_RADIUS_M:
+                kind[k] = 2
+                continue
+            ux, uy = w0 - y0, w1 - y1
+            kind[k] = 1
+        radii[k] = norm
+        if norm > 0.0:
+            cs[k] = (ux / norm, uy / norm)
+    size = n + 1 if 1 in kind else n if 0 in kind else 2
+    out = np.empty((k_poses, size, 2))
+    if 2 not in kind and 0 not in kind:  # every cone with its triangle (the usual case)
+        out[:, 0] = xs
+        out[:, 1:] = _polygons_vertices(ys, np.array(radii), n, np.array(cs))
+    else:
+        kinds = np.array(kind)
+        disc = np.flatnonzero(kinds != 2)
+        if len(disc):
+            vertices = _polygons_vertices(ys[disc], np.array(radii)[disc], n, np.array(cs)[disc])
+            with_x = kinds[disc] == 1
+            first, alone = disc[with_x], disc[~with_x]
+            if len(first):
+                out[first, 0] = xs[first]
+                out[first, 1:] = vertices[with_x]
+            if len(alone):
+                out[alone, :n] = vertices[~with_x]
+                out[alone, n:] = vertices[~with_x][:, -1:]
+        segment = np.flatnonzero(kinds == 2)
+        out[segment, 0] = xs[segment]
+        out[segment, 1:] = ys[segment][:, None, :]
+    out -= xs[:, None, :]
+    return out
 
 
 def ice_cream_cone(x, theta: float, y, circle_points: int = 64) -> Polygon:
@@ -1215,13 +1250,15 @@ def unicycle_commands(
     if xs.shape != (k, 2) or goals.shape != (k, 2) or thetas.shape != (k,):
         raise ValueError(f"x and goal (K, 2), theta (K,) for K = {k} cells, not {xs.shape}, "
                          f"{goals.shape}, {thetas.shape}")  # fmt: skip
-    for name, value in (("x", xs), ("goal", goals), ("theta", thetas)):
-        if not np.isfinite(value).all():
-            raise ValueError(f"{name} must be finite")
+    if not (np.isfinite(xs).all() and np.isfinite(goals).all() and np.isfinite(thetas).all()):
+        for name, value in (("x", xs), ("goal", goals), ("theta", thetas)):
+            if not np.isfinite(value).all():
+                raise ValueError(f"{name} must be finite")
     gains, max_iter, tol_m = _unicycle_gains(k_v, k_omega, v_max, omega_max, max_iter, tol_m)
-    for cell in cells:
-        if not isinstance(cell, BaseGeometry):
-            raise TypeError(f"cell must be a shapely geometry, not {type(cell).__name__}")
+    if not all(isinstance(cell, BaseGeometry) for cell in cells):
+        for cell in cells:
+            if not isinstance(cell, BaseGeometry):
+                raise TypeError(f"cell must be a shapely geometry, not {type(cell).__name__}")
     return _fitted_commands(xs, thetas.tolist(), goals, list(cells), gains, max_iter, tol_m,
                             lazy_cones)  # fmt: skip
 
@@ -1305,13 +1342,26 @@ def _fitted_commands(xs, thetas, goals, cells, gains, max_iter, tol_m, lazy_cone
                 shapely.prepare(region)
                 lam, cone, iterations = _pull_back(x, theta, goal, region, dist, max_iter, tol_m)
             done[k] = _turn_or_go(x, theta, goal, lam, cone, iterations, gains)
-    if scale:
-        hulls = _cone_hulls([(xs[k], thetas[k], goals[k]) for k in scale], 64)
-        lams = _largest_scales(normals[scale], room[scale], hulls, xs[scale]).tolist()
-        for k, lam in zip(scale, lams, strict=True):
-            x, goal, theta, dist = xs[k], goals[k], thetas[k], dists[k]
-            cone = (x, theta, x + lam * (goal - x)) if lam * dist >= min(dist, tol_m) else None
-            done[k] = _turn_or_go(x, theta, goal, lam, cone, 0, gains)
+    if scale:  # the pulled-back goals x + λ (goal - x) at once, each one's law on its floats
+        if len(scale) == count:  # every agent (the usual case): no copies
+            x_s, goal_s, theta_s, normals_s, room_s = xs, goals, thetas, normals, room
+        else:
+            x_s, goal_s, theta_s = xs[scale], goals[scale], [thetas[k] for k in scale]
+            normals_s, room_s = normals[scale], room[scale]
+        lams = _largest_scales(normals_s, room_s, _cone_hulls(x_s, theta_s, goal_s, 64))
+        pulled = x_s + lams[:, None] * (goal_s - x_s)
+        ends = pulled.copy()  # the cones' goals (arrays of their own)
+        fits = [lam * dists[k] >= min(dists[k], tol_m) for k, lam in zip(scale, lams.tolist(),
+                                                                          strict=True)]  # fmt: skip
+        targets = [p if fit else g for p, g, fit in zip(pulled.tolist(), goal_s.tolist(), fits,
+                                                          strict=True)]  # fmt: skip
+        laws = _laws(x_s.tolist(), theta_s, targets, *gains)
+        for j, (k, fit, (v, omega)) in enumerate(zip(scale, fits, laws, strict=True)):
+            x = xs[k]
+            if fit:
+                done[k] = (v, omega, pulled[j], (x, thetas[k], ends[j]), 0, True)
+            else:  # turn in place toward the goal: the body stays where it is
+                done[k] = (0.0, omega, x.copy(), (x, thetas[k], x), 0, False)
     wanted = [k for k, item in enumerate(done) if isinstance(item[3], tuple)]
     if lazy_cones:
         return [UnicycleCommand(*item[:3], ConePose(*item[3]), *item[4:])
@@ -1322,6 +1372,18 @@ def _fitted_commands(xs, thetas, goals, cells, gains, max_iter, tol_m, lazy_cone
     for k, cone in zip(wanted, cones, strict=True):
         v, omega, g, _, iterations, fitted = done[k]
         out[k] = UnicycleCommand(v, omega, g, cone, iterations, fitted)
+    return out
+
+
+def _laws(xs: list, thetas: list, targets: list, k_v, k_omega, v_max, omega_max) -> list:
+    """:func:`_law` of K agents, on lists of floats: [(v, ω)]."""
+    out = []
+    for (x0, x1), theta, (g0, g1) in zip(xs, thetas, targets, strict=True):
+        c, s = math.cos(theta), math.sin(theta)
+        ex, ey = g0 - x0, g1 - x1
+        along, across = c * ex + s * ey, -s * ex + c * ey
+        omega = k_omega * math.atan2(across, along)
+        out.append((min(k_v * max(0.0, along), v_max), min(max(omega, -omega_max), omega_max)))
     return out
 
 
@@ -1402,7 +1464,7 @@ def _largest_scale(normals: np.ndarray, slack: np.ndarray, hull: np.ndarray) -> 
     """The largest λ in [0, 1] for which the cone of x + λ (goal - x) lies in the convex cell
     {q : normals (q - x) <= slack}: the cone is the λ = 1 cone scaled by λ about x, so its support
     in the direction a_k is a_k x + λ H_k, H_k = max over the hull points (``hull``: the points
-    of :func:`_cone_hull` minus x) of a_k (p - x) >= 0, and it fits iff λ H_k <= slack_k for
+    p - x of :func:`_cone_hull`) of a_k (p - x) >= 0, and it fits iff λ H_k <= slack_k for
     every k. The margin 2 DEGENERATE_RADIUS_M covers the buffers of degenerate cones (which
     do not scale)."""
     support = np.max(normals @ hull.T, axis=1)  # H_k
@@ -1415,19 +1477,13 @@ def _largest_scale(normals: np.ndarray, slack: np.ndarray, hull: np.ndarray) -> 
     return float(np.min(room[binding] / support[binding]))
 
 
-def _largest_scales(normals: np.ndarray, slack: np.ndarray, hulls: Sequence[np.ndarray],
-                    xs: np.ndarray) -> np.ndarray:  # fmt: skip
+def _largest_scales(normals: np.ndarray, slack: np.ndarray, hulls: np.ndarray) -> np.ndarray:
     """:func:`_largest_scale` of K agents at once: normals (K, E, 2) and slack (K, E) padded
-    (zero normals and +inf slack past an agent's edges), ``hulls`` the K hulls (each (H, 2),
-    H <= 65, padded by repeating its last point: the maximum is the same), xs (K, 2). Every
-    number as the one-agent function computes it (the supports a stacked matrix product)."""
-    size = max(len(h) for h in hulls)
-    stacked = np.empty((len(hulls), size, 2))
-    for k, hull in enumerate(hulls):
-        stacked[k, : len(hull)] = hull
-        stacked[k, len(hull) :] = hull[-1]
-    stacked -= xs[:, None, :]
-    support = np.max(normals @ stacked.transpose(0, 2, 1), axis=2)  # (K, E) H_k
+    (zero normals and +inf slack past an agent's edges), ``hulls`` (K, H, 2) the hulls of
+    :func:`_cone_hulls` (minus x, padded by repeating a hull's last point: the maximum is the
+    same). Every number as the one-agent function computes it (the supports a stacked matrix
+    product)."""
+    support = np.max(normals @ hulls.transpose(0, 2, 1), axis=2)  # (K, E) H_k
     room = slack - 2.0 * DEGENERATE_RADIUS_M
     binding = support > room
     lam = np.min(np.where(binding, room / np.where(binding, support, 1.0), np.inf), axis=1)
