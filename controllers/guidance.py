@@ -227,11 +227,25 @@ def keep_clear(goal: np.ndarray, position: np.ndarray, taken: np.ndarray, cleara
                passes: int = 3) -> np.ndarray:  # fmt: skip
     """The goal pushed out of the discs of radius ``clearance`` round the landing spots already
     taken: radially out of the disc it is deepest in (from the agent's side when the goal is on
-    the spot), again while it lies in one, at most ``passes`` times the number of spots."""
+    the spot), again while it lies in one, at most ``passes`` times the number of spots.
+
+    Each push depends on the goal alone, so once the goal comes back to a point it held before
+    (bit for bit: a goal deep in a field of overlapping discs bounces between them), the pushes
+    repeat with that period: the goal after the remaining pushes is read off the cycle instead
+    of pushed (the same result; a 1000-agent landing spent two thirds of its time here)."""
     g = np.asarray(goal, float).copy()
     spots = np.asarray(taken, float).reshape(-1, 2)
     c2 = clearance * clearance
-    for _ in range(passes * len(spots)):
+    pushes = passes * len(spots)
+    held: dict[bytes, int] = {}  # each goal pushed so far -> when
+    states: list[np.ndarray] = []
+    for t in range(pushes):
+        key = g.tobytes()
+        if key in held:  # periodic from held[key]: skip the rest of the pushes
+            first = held[key]
+            return states[first + (pushes - t) % (t - first)].copy()
+        held[key] = t
+        states.append(g)
         d = g - spots
         r2 = d[:, 0] * d[:, 0] + d[:, 1] * d[:, 1]
         k = int(np.argmin(r2))

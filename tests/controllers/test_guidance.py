@@ -697,3 +697,39 @@ def test_step_rejects_beliefs_of_the_wrong_shape() -> None:
             np.ones((2, 2), bool),
             cov=np.zeros((2, 3, 3)),
         )
+
+
+def _keep_clear_push_by_push(goal, position, spots, clearance, passes=3):
+    """keep_clear as first written: every push made, no shortcut (the reference)."""
+    g = np.asarray(goal, float).copy()
+    c2 = clearance * clearance
+    for _ in range(passes * len(spots)):
+        d = g - spots
+        r2 = d[:, 0] * d[:, 0] + d[:, 1] * d[:, 1]
+        k = int(np.argmin(r2))
+        if r2[k] >= c2:
+            break
+        r = math.sqrt(r2[k])
+        if r < 1e-9:
+            v = np.asarray(position, float) - spots[k]
+            r = math.hypot(v[0], v[1])
+            v, r = (v, r) if r >= 1e-9 else (np.array([1.0, 0.0]), 1.0)
+        else:
+            v = d[k]
+        g = spots[k] + clearance * v / r
+    return g
+
+
+@pytest.mark.parametrize("seed", range(8))
+def test_keep_clear_in_a_dense_field_of_spots_equals_every_push_made(seed) -> None:
+    """Deep in overlapping discs the pushes bounce between them and repeat; keep_clear reads the
+    end of the pushes off the cycle: the same goal, to the bit, as making all of them."""
+    from controllers.guidance import keep_clear
+
+    rng = np.random.default_rng(seed)
+    spots = rng.uniform(-250.0, 250.0, (int(rng.integers(50, 400)), 2))
+    clearance = float(rng.uniform(25.0, 45.0))
+    for goal in [*rng.uniform(-120.0, 120.0, (6, 2)), spots[0].copy()]:
+        position = rng.uniform(-250.0, 250.0, 2)
+        mine = keep_clear(goal, position, spots, clearance)
+        assert np.array_equal(mine, _keep_clear_push_by_push(goal, position, spots, clearance))
