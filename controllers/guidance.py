@@ -239,6 +239,8 @@ def keep_clear(goal: np.ndarray, position: np.ndarray, taken: np.ndarray, cleara
     pushes = passes * len(spots)
     held: dict[bytes, int] = {}  # each goal pushed so far -> when
     states: list[np.ndarray] = []
+    sx, sy = np.ascontiguousarray(spots[:, 0]), np.ascontiguousarray(spots[:, 1])
+    dx, dy = np.empty(len(spots)), np.empty(len(spots))
     for t in range(pushes):
         key = g.tobytes()
         if key in held:  # periodic from held[key]: skip the rest of the pushes
@@ -246,8 +248,9 @@ def keep_clear(goal: np.ndarray, position: np.ndarray, taken: np.ndarray, cleara
             return states[first + (pushes - t) % (t - first)].copy()
         held[key] = t
         states.append(g)
-        d = g - spots
-        r2 = d[:, 0] * d[:, 0] + d[:, 1] * d[:, 1]
+        np.subtract(g[0], sx, out=dx)  # d = g - spots, by columns (the same numbers)
+        np.subtract(g[1], sy, out=dy)
+        r2 = dx * dx + dy * dy
         k = int(np.argmin(r2))
         if r2[k] >= c2:
             break
@@ -258,7 +261,7 @@ def keep_clear(goal: np.ndarray, position: np.ndarray, taken: np.ndarray, cleara
             r = math.hypot(v[0], v[1])
             v, r = (v, r) if r >= 1e-9 else (np.array([1.0, 0.0]), 1.0)
         else:
-            v = d[k]
+            v = np.array([dx[k], dy[k]])
         g = spot + clearance * v / r
     return g
 
