@@ -223,11 +223,18 @@ def postural_weight(schedule: str, w_max: float, distance_m: float, scale_m: flo
     raise ValueError(f"postural_schedule must be distance or time, not {schedule!r}")
 
 
+#: the pushes of :func:`keep_clear` per pass at most (a pass: one push per spot)
+PUSHES_PER_PASS = 32
+
+
 def keep_clear(goal: np.ndarray, position: np.ndarray, taken: np.ndarray, clearance: float,
                passes: int = 3) -> np.ndarray:  # fmt: skip
     """The goal pushed out of the discs of radius ``clearance`` round the landing spots already
     taken: radially out of the disc it is deepest in (from the agent's side when the goal is on
-    the spot), again while it lies in one, at most ``passes`` times the number of spots.
+    the spot), again while it lies in one, at most ``passes`` times the number of spots, and
+    at most ``passes`` times ``PUSHES_PER_PASS`` pushes in all (in the crowd of a 1000-agent
+    landing a goal deep in hundreds of overlapping discs can bounce between them without end:
+    it is left where the last push put it, and the avoidance's keep-outs still hold).
 
     Each push depends on the goal alone, so once the goal comes back to a point it held before
     (bit for bit: a goal deep in a field of overlapping discs bounces between them), the pushes
@@ -236,7 +243,7 @@ def keep_clear(goal: np.ndarray, position: np.ndarray, taken: np.ndarray, cleara
     g = np.asarray(goal, float).copy()
     spots = np.asarray(taken, float).reshape(-1, 2)
     c2 = clearance * clearance
-    pushes = passes * len(spots)
+    pushes = passes * min(len(spots), PUSHES_PER_PASS)
     held: dict[bytes, int] = {}  # each goal pushed so far -> when
     states: list[np.ndarray] = []
     sx, sy = np.ascontiguousarray(spots[:, 0]), np.ascontiguousarray(spots[:, 1])

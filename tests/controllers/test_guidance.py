@@ -701,9 +701,11 @@ def test_step_rejects_beliefs_of_the_wrong_shape() -> None:
 
 def _keep_clear_push_by_push(goal, position, spots, clearance, passes=3):
     """keep_clear as first written: every push made, no shortcut (the reference)."""
+    from controllers.guidance import PUSHES_PER_PASS
+
     g = np.asarray(goal, float).copy()
     c2 = clearance * clearance
-    for _ in range(passes * len(spots)):
+    for _ in range(passes * min(len(spots), PUSHES_PER_PASS)):
         d = g - spots
         r2 = d[:, 0] * d[:, 0] + d[:, 1] * d[:, 1]
         k = int(np.argmin(r2))
