@@ -1460,29 +1460,17 @@ def _convex_halfplanes_of(cells: Sequence[BaseGeometry]
     return out
 
 
-def _largest_scale(normals: np.ndarray, slack: np.ndarray, hull: np.ndarray) -> float:
-    """The largest λ in [0, 1] for which the cone of x + λ (goal - x) lies in the convex cell
-    {q : normals (q - x) <= slack}: the cone is the λ = 1 cone scaled by λ about x, so its support
-    in the direction a_k is a_k x + λ H_k, H_k = max over the hull points (``hull``: the points
-    p - x of :func:`_cone_hull`) of a_k (p - x) >= 0, and it fits iff λ H_k <= slack_k for
-    every k. The margin 2 DEGENERATE_RADIUS_M covers the buffers of degenerate cones (which
-    do not scale)."""
-    support = np.max(normals @ hull.T, axis=1)  # H_k
-    room = slack - 2.0 * DEGENERATE_RADIUS_M
-    if np.any(room < 0.0):
-        return 0.0
-    binding = support > room  # the edges that stop the cone before λ = 1
-    if not binding.any():
-        return 1.0
-    return float(np.min(room[binding] / support[binding]))
-
-
 def _largest_scales(normals: np.ndarray, slack: np.ndarray, hulls: np.ndarray) -> np.ndarray:
-    """:func:`_largest_scale` of K agents at once: normals (K, E, 2) and slack (K, E) padded
-    (zero normals and +inf slack past an agent's edges), ``hulls`` (K, H, 2) the hulls of
-    :func:`_cone_hulls` (minus x, padded by repeating a hull's last point: the maximum is the
-    same). Every number as the one-agent function computes it (the supports a stacked matrix
-    product)."""
+    """For each of K agents, the largest λ in [0, 1] for which the cone of x + λ (goal - x)
+    lies in the convex cell {q : normals (q - x) <= slack}: the cone is the λ = 1 cone scaled
+    by λ about x, so its support in the direction a_k is a_k x + λ H_k, H_k = max over the hull
+    points p - x of a_k (p - x) >= 0, and it fits iff λ H_k <= slack_k for every k. The margin
+    2 DEGENERATE_RADIUS_M covers the buffers of degenerate cones (which do not scale).
+
+    normals (K, E, 2) and slack (K, E) padded (zero normals and +inf slack past an agent's
+    edges); ``hulls`` (K, H, 2) the hulls of :func:`_cone_hulls` minus x, padded by repeating a
+    hull's last point (the maximum is the same). The supports are a stacked matrix product,
+    each slice one agent's own (the same numbers as agent by agent)."""
     support = np.max(normals @ hulls.transpose(0, 2, 1), axis=2)  # (K, E) H_k
     room = slack - 2.0 * DEGENERATE_RADIUS_M
     binding = support > room
