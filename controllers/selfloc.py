@@ -563,18 +563,9 @@ class SinkModel:
             age[guess, EARLY] = 0.0  # the EARLY hypothesis: deployed at the start of this step
         landed = before == PHASE_LANDED
 
-        lane_brake = brake[:, None].repeat(_N_LANES, axis=1)
-        shift = np.where(brake + _BRAKE_STEP <= brake_max, _BRAKE_STEP, -_BRAKE_STEP)
-        lane_brake[:, BRAKED] += shift
-        # keep the BRAKED lane's memory consistent when the sign of its brake shift flips
-        flip = shift != self._shift
-        if flip.any():
-            self.vz[flip, BRAKED] = 2 * self.vz[flip, LATE] - self.vz[flip, BRAKED]
-        self._shift = shift
+        braked, shift = self._braked_lanes(brake)
         m = int(p.substeps)
         h = dt / m
-        v_t = np.maximum(self._v_open - lane_brake, self._v_min)
-        braked = 2.0 * p.mass * p.g / (p.rho * v_t * v_t)
         base = np.where(np.isnan(age), -np.inf, age)  # -inf: closed for the whole step
         open_now2 = open_now[:, None].repeat(_N_LANES, axis=1)
         # first substep at whose start the canopy is open (the plant's open flag), as a
@@ -611,16 +602,8 @@ class SinkModel:
             age[guess, LATE] = 0.0  # the clock of the nominal hypothesis starts now
             age[guess, BRAKED] = 0.0
         vz[landed | (after == PHASE_LANDED)] = 0.0
-        self.vz = vz
-        self.age = age
-        self.t += dt
-        self.dz_dbrake = (z[:, BRAKED] - z[:, LATE]) / shift
-        self.open_from = opens[:, LATE].copy()
-        self.open_from_early = opens[:, EARLY].copy()
-        self.dz_early = z[:, EARLY].copy()
-        dz = z[:, LATE].copy()
-        var = (z[:, EARLY] - dz) ** 2 / 3.0
-        return dz, var
+        return self._finish(vz, age, z, shift, dt, opens[:, LATE].copy(),
+                            opens[:, EARLY].copy())  # fmt: skip
 
     def _predict_open(self, brake: np.ndarray, dt: float, eps: float,
                       landed: np.ndarray | None = None
@@ -646,16 +629,7 @@ class SinkModel:
                 a[nan[:, LATE]] = inflation_s
                 a = np.where(np.isnan(a), inflation_s, a)
             age[airborne] = np.maximum(a, inflation_s)
-        lane_brake = brake[:, None].repeat(_N_LANES, axis=1)
-        shift = np.where(brake + _BRAKE_STEP <= self._brake_max, _BRAKE_STEP, -_BRAKE_STEP)
-        lane_brake[:, BRAKED] += shift
-        # keep the BRAKED lane's memory consistent when the sign of its brake shift flips
-        flip = shift != self._shift
-        if flip.any():
-            self.vz[flip, BRAKED] = 2 * self.vz[flip, LATE] - self.vz[flip, BRAKED]
-        self._shift = shift
-        v_t = np.maximum(self._v_open - lane_brake, self._v_min)
-        braked = 2.0 * p.mass * p.g / (p.rho * v_t * v_t)
+        braked, shift = self._braked_lanes(brake)
         vz = self.vz
         exact_lanes = (vz <= 0.0) & self.closed_form  # falling or at rest
         if landed is None and exact_lanes.all():
@@ -682,16 +656,37 @@ class SinkModel:
             opens[landed] = np.maximum(np.minimum(first, _FLOAT_MAX), 0.0) / int(p.substeps)
             vz[landed] = 0.0
         age += dt
+        if opens is None:  # open from the start of the step
+            return self._finish(vz, age, z, shift, dt, np.zeros(self.n), np.zeros(self.n))
+        return self._finish(vz, age, z, shift, dt, opens[:, LATE].copy(),
+                            opens[:, EARLY].copy())  # fmt: skip
+
+    def _braked_lanes(self, brake: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """(the drag area of every lane (N, lanes) at its brake, the BRAKED lane's brake shift
+        (N,)): the BRAKED lane's brake is shifted by ±_BRAKE_STEP (down where up is out of
+        range); its velocity memory is mirrored about the LATE lane's where the sign of the
+        shift flips, so that it stays consistent."""
+        p = self.params
+        lane_brake = brake[:, None].repeat(_N_LANES, axis=1)
+        shift = np.where(brake + _BRAKE_STEP <= self._brake_max, _BRAKE_STEP, -_BRAKE_STEP)
+        lane_brake[:, BRAKED] += shift
+        flip = shift != self._shift
+        if flip.any():
+            self.vz[flip, BRAKED] = 2 * self.vz[flip, LATE] - self.vz[flip, BRAKED]
+        self._shift = shift
+        v_t = np.maximum(self._v_open - lane_brake, self._v_min)
+        return 2.0 * p.mass * p.g / (p.rho * v_t * v_t), shift
+
+    def _finish(self, vz, age, z, shift, dt, open_from, open_from_early
+                ) -> tuple[np.ndarray, np.ndarray]:  # fmt: skip
+        """Store the step's lanes and what the filter reads of them; (dz, var) of the LATE
+        lane, var from the spread to the EARLY one (uniform between them)."""
         self.vz = vz
         self.age = age
         self.t += dt
         self.dz_dbrake = (z[:, BRAKED] - z[:, LATE]) / shift
-        if opens is None:
-            self.open_from = np.zeros(self.n)  # open from the start of the step
-            self.open_from_early = np.zeros(self.n)
-        else:
-            self.open_from = opens[:, LATE].copy()
-            self.open_from_early = opens[:, EARLY].copy()
+        self.open_from = open_from
+        self.open_from_early = open_from_early
         self.dz_early = z[:, EARLY].copy()
         dz = z[:, LATE].copy()
         var = (z[:, EARLY] - dz) ** 2 / 3.0
