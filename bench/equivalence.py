@@ -8,8 +8,10 @@ Every seed is flown twice, whole (to the last landing, no recording): with the o
 it is, and with the oracles of ``tests/controllers/oracle_*.py`` (the avoidance's and the
 guidance's code before issue 16's batching, kept verbatim) switched in by monkeypatching, as
 ``bench/scale.py --oracle`` does. The oracle avoidance predates the escape at full rate
-(``avoidance.escape_turn``, issue 17), so both fly with ``avoidance.escape_turn=false`` (with
-``--escape`` they keep the default, and the runs with an emergency differ by design). It prints
+(``avoidance.escape_turn``, issue 17), its way out of landed keep-outs
+(``avoidance.escape_clear``) and the guidance oracle the landing plan (``guidance.landing``),
+so both fly with those off (with ``--escape`` they keep the defaults, and the runs with an
+emergency or a plan differ by design). It prints
 per seed whether the two runs' metrics are bit-identical, then per metric the two means, the
 Kolmogorov–Smirnov and Mann–Whitney U p-values (scipy.stats; identical samples give p = 1),
 and the largest per-seed difference.
@@ -70,7 +72,8 @@ def main(argv: list[str] | None = None) -> int:
                         help="keep the escape at full rate on (the oracle has none)")  # fmt: skip
     args = parser.parse_args(argv)
     if not args.escape:
-        args.set = ["avoidance.escape_turn=false", *args.set]
+        args.set = ["avoidance.escape_turn=false", "avoidance.escape_clear=false",
+                    "guidance.landing=free", *args.set]
     from scipy.stats import ks_2samp, mannwhitneyu
 
     tasks = [(seed, oracle, tuple(args.set)) for seed in range(1, args.seeds + 1)

@@ -158,7 +158,8 @@ def overrides(n: int, steps: int, record_dir: str | None) -> list[str]:
     side = BASE_SIDE_M * math.sqrt(n / BASE_N)
     out = [f"swarm.count={n}", f"swarm.spread_m=[{side},{side},{DEPTH_M}]",
            "plant.parameters.deploy_time=0.0", "plant.parameters.inflation_s=0.0",
-           f"run.end_s={steps}"]  # fmt: skip
+           f"run.end_s={steps}",
+           "guidance.landing=free"]  # (the guidance oracle predates the landing plan) fmt: skip
     if record_dir is None:
         out.append("record.enabled=false")
     else:

@@ -60,7 +60,14 @@ goal is ``goal_clip_m`` away along the sum of the unit vectors from those canopi
 how deep it is inside each (the deepest when they cancel exactly; never the heading rule), and
 its cell is rebuilt without the uncertainty margins. Every emergency cell keeps the wind's
 one-step push w_s, for peers and landed canopies alike (a cell rebuilt without it let two
-escaping agents be carried into each other).
+escaping agents be carried into each other). With ``escape_clear`` (default; issue 17) the way
+out is toward the nearest point clear of every landed keep-out the agent knows
+(:func:`controllers.clearance.nearest_clear`; the keep-outs it is inside have the radius their
+depth tells, the others the largest of those) instead of along the depth-weighted sum: inside
+a ring of canopies that sum swung by up to 180° from step to step as the agent moved, so a
+unicycle turned back and forth on the spot until a gust carried it onto one (the 13-agent
+windy case, seed 149 with a landing plan); the nearest clear point stays put, through the
+ring's widest gap.
 
 Wind (not in the report; issue 13). With the agents' estimates ŵ of the mean wind
 (``localization.estimate_wind``), the low level aims where the wind carries the agent onto C
@@ -105,6 +112,7 @@ from dataclasses import dataclass, field, replace
 import numpy as np
 from shapely.geometry import Point, Polygon
 
+from .clearance import nearest_clear
 from .lowlevel import (  # noqa: F401 - weighted_centroid: bench/closed_loop.py times the name
     LazyCones,
     UnicycleCommand,
@@ -122,7 +130,7 @@ from .lowlevel import (  # noqa: F401 - weighted_centroid: bench/closed_loop.py 
 )
 from .model import ModelNames, OnboardModel, of_kind
 from .signals import AvoidanceInputs, Beliefs
-from .voronoi import Cell, CellConfig, agent_cell, cells
+from .voronoi import Cell, CellConfig, agent_cell, believed_landed, cells
 
 
 def _matmul_dots(u: np.ndarray, v: np.ndarray) -> np.ndarray:
@@ -156,6 +164,9 @@ class AvoidanceConfig(ModelNames):
     centroid: str = "weighted"  # "weighted" (eq. 8) | "goal" | "closest" (module docstring)
     #: a unicycle in the emergency escapes at full turn rate and speed (module docstring)
     escape_turn: bool = True
+    #: the escape out of landed keep-outs heads for the nearest point clear of all of them
+    #: (module docstring); false: along the depth-weighted sum of the directions away
+    escape_clear: bool = True
     #: the onboard model (command bounds, sink rates; its body, κ and landed rule are the
     #: cell's); default the report's, of this kind
     model: OnboardModel | None = None
@@ -240,6 +251,26 @@ class Avoidance:
         c = self.cfg.cell
         return agent_cell(i, beliefs, np.zeros_like(cov), known,
                           replace(c, kappa=0.0, landed_push_m=c.wind_push_m))
+
+    def _way_clear(self, i: int, p: np.ndarray, cell: Cell, beliefs: np.ndarray,
+                   cov: np.ndarray) -> np.ndarray | None:  # fmt: skip
+        """From ``p`` to the nearest point clear of the keep-outs of the landed canopies agent i
+        knows (:func:`controllers.clearance.nearest_clear`); None when that is ``p`` itself.
+
+        A keep-out i is inside has the radius its depth tells, ‖p − p̂_j‖ + depth; the others
+        (i outside them) the largest of those: the same margins but the canopy's own σ."""
+        c = self.cfg.cell
+        inside = np.asarray(cell.inside, int)
+        radius = np.hypot(*(p - beliefs[inside, :2]).T) + np.asarray(cell.inside_depth)
+        others = np.asarray([j for j in cell.neighbours if j not in set(cell.inside)], int)
+        if len(others):
+            down = believed_landed(beliefs[others, 2], cov[others], c.landed_altitude_m, c.kappa)
+            others = others[down]
+        centres = np.concatenate([beliefs[inside, :2], beliefs[others, :2]])
+        radii = np.concatenate([radius, np.full(len(others), float(radius.max()))])
+        q = nearest_clear(p, centres, radii)
+        way = q - p
+        return way if float(np.hypot(way[0], way[1])) > 1e-9 else None
 
     def _unicycle(self, p: np.ndarray, heading: float, aim: np.ndarray, cell: Cell,
                   v_min: float):  # fmt: skip
@@ -327,7 +358,11 @@ class Avoidance:
                     v = p - mean[i, close, :2]
                     v = v / np.maximum(np.linalg.norm(v, axis=1, keepdims=True), 1e-9)
                     depth = np.asarray(cell.inside_depth)
-                    away = np.sum(depth[:, None] * v, axis=0)
+                    away = None
+                    if cfg.escape_clear:
+                        away = self._way_clear(i, p, cell, mean[i], cov[i])
+                    if away is None:
+                        away = np.sum(depth[:, None] * v, axis=0)
                     if float(np.linalg.norm(away)) < 1e-6 * float(depth.max()):
                         away = v[int(np.argmax(depth))]  # opposite ones cancel: the deepest
                 else:

@@ -43,11 +43,28 @@ Every agent i with the canopy open, on its own beliefs:
    w = w_max exp(-|c_i - target| / L) (``postural_schedule = "distance"``); the original's
    logistic in the time since opening, w = 2 w_max (1 / (1 + exp(-r t)) - 0.5), is
    ``postural_schedule = "time"``;
-5. the goal is pushed out of the discs of radius ``landed_clearance_m`` + ``landed_push_m``
-   round the agents believed landed (:func:`keep_clear`): a goal on a landed canopy cannot be
-   reached, and one on the edge of the avoidance's keep-out (which grows by the wind's push
-   over the agent's response time, the cells' ``landed_push_m``; not in the report) would
-   park the agent where a gust carries it in.
+5. the goal is moved to the nearest point outside the discs of radius ``landed_clearance_m``
+   + ``landed_push_m`` round the agents believed landed (:func:`keep_clear`): a goal on a
+   landed canopy cannot be reached, and one on the edge of the avoidance's keep-out (which
+   grows by the wind's push over the agent's response time, the cells' ``landed_push_m``; not
+   in the report) would park the agent where a gust carries it in.
+
+The landing plan (``slots``; not in the report; issue 17). An agent learns of a landed canopy
+only within the sensing range, R_cv = 50 m: above 50 m it cannot see where the others landed,
+and with the report's guidance every agent steers its neighbourhood's centroid onto the one
+target point, so the late agents come down into the crowd of the early ones. In the report's
+Fig 4 wind (σ = 3 m/s) they learnt, 50 m up, that they were inside a ring of canopies whose
+keep-outs (the wind's push over the response time: ~34 m) left no room, and 1.5–2 % of the
+13-agent runs ended in a collision there. With a plan, every agent has a landing slot, an
+offset o_j from the target (:func:`landing_slots`: a hexagonal lattice, summing to zero;
+:func:`assign_slots`: the release layout kept), known before the release, and the guidance
+above runs unchanged on the positions less the slots, x_j - o_j: the centroid of those is the
+swarm's centroid whenever the agent knows every agent (the slots sum to zero), a lone agent
+steers x_i - o_i onto the target (its own slot), and the postural task of the IK pulls the
+formation onto the lattice instead of onto one point. The goals come back as x + o_i; the
+landed canopies are kept clear where they are. The centroid and desired centroid outputs are
+then those of x - o (the slot coordinates). Same control moves every agent by the centroid's
+input, so it keeps the release layout whatever the plan.
 
 Differences from the original MATLAB code (reference notes §2.8, bugs 9 and 10), on purpose:
 
@@ -83,8 +100,11 @@ does the same floating-point operations, only on more numbers per numpy call:
   with the Riccati recursion from its last P, and for weights that are multiples of I the
   recursion is predicted with scalars, up to its fixed point, then checked step by step with
   the same numpy operations done over the stack at once (:func:`_riccati`);
-- the goals are pushed out of the landed discs (:func:`keep_clear`) only for the agents whose
-  goal is in one, which are the only ones keep_clear would move.
+- the goals are kept clear of the landed discs (:func:`keep_clear`) only for the agents whose
+  goal is in one, which are the only ones keep_clear would move. keep_clear is the exact
+  nearest clear point (:mod:`controllers.clearance`); it replaced pushes out of one disc after
+  another, which in a dense landing bounced between the discs up to a cap (two thirds of a
+  1000-agent flight's time) and could stop inside one.
 """
 
 from __future__ import annotations
@@ -95,6 +115,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from .clearance import nearest_clear
 from .model import OnboardModel
 from .signals import GuidanceInputs
 from .voronoi import believed_landed
@@ -109,6 +130,8 @@ __all__ = [
     "IkResult",
     "postural_weight",
     "keep_clear",
+    "landing_slots",
+    "assign_slots",
     "weight_matrix",
 ]
 
@@ -223,54 +246,58 @@ def postural_weight(schedule: str, w_max: float, distance_m: float, scale_m: flo
     raise ValueError(f"postural_schedule must be distance or time, not {schedule!r}")
 
 
-#: the pushes of :func:`keep_clear` per pass at most (a pass: one push per spot)
-PUSHES_PER_PASS = 32
+def landing_slots(n: int, spacing_m: float) -> np.ndarray:
+    """(n, 2): the landing plan's slots, offsets from the target. The ``n`` points of a
+    hexagonal lattice of ``spacing_m`` nearest its centre (ties by angle from +x, so the choice
+    is deterministic and, for 1, 7, 13, 19, ... points, whole rings), shifted by their mean so
+    that they sum to zero: the centroid of agents on their slots is the target."""
+    if int(n) != n or n < 1:
+        raise ValueError(f"the number of slots must be an integer >= 1, not {n!r}")
+    if not (math.isfinite(spacing_m) and spacing_m > 0):
+        raise ValueError(f"the slot spacing must be > 0, not {spacing_m!r}")
+    k = int(math.ceil(math.sqrt(n))) + 2  # rings enough: the lattice within k covers n points
+    i, j = np.meshgrid(np.arange(-k, k + 1), np.arange(-k, k + 1), indexing="ij")
+    pts = np.stack([i + 0.5 * j, (math.sqrt(3.0) / 2.0) * j], axis=-1).reshape(-1, 2)
+    radius = np.round(np.hypot(pts[:, 0], pts[:, 1]), 9)
+    angle = np.round(np.mod(np.arctan2(pts[:, 1], pts[:, 0]), 2 * math.pi), 9)
+    order = np.lexsort((angle, radius))[: int(n)]
+    slots = spacing_m * pts[order]
+    return slots - slots.mean(axis=0)
 
 
-def keep_clear(goal: np.ndarray, position: np.ndarray, taken: np.ndarray, clearance: float,
-               passes: int = 3) -> np.ndarray:  # fmt: skip
-    """The goal pushed out of the discs of radius ``clearance`` round the landing spots already
-    taken: radially out of the disc it is deepest in (from the agent's side when the goal is on
-    the spot), again while it lies in one, at most ``passes`` times the number of spots, and
-    at most ``passes`` times ``PUSHES_PER_PASS`` pushes in all (in the crowd of a 1000-agent
-    landing a goal deep in hundreds of overlapping discs can bounce between them without end:
-    it is left where the last push put it, and the avoidance's keep-outs still hold).
+def assign_slots(release_xy: np.ndarray, slots: np.ndarray) -> np.ndarray:
+    """(n, 2): ``slots`` in the order of the agents, agent j's slot in row j. The assignment
+    minimizes the sum of the squared distances between the agents' release offsets (their
+    positions less their mean) and the slots (scipy's ``linear_sum_assignment``): it keeps the
+    swarm's layout (whoever is released east lands east), and with squared costs the straight
+    paths from the release layout, shrunk onto the slots, do not cross."""
+    from scipy.optimize import linear_sum_assignment
 
-    Each push depends on the goal alone, so once the goal comes back to a point it held before
-    (bit for bit: a goal deep in a field of overlapping discs bounces between them), the pushes
-    repeat with that period: the goal after the remaining pushes is read off the cycle instead
-    of pushed (the same result; a 1000-agent landing spent two thirds of its time here)."""
-    g = np.asarray(goal, float).copy()
-    spots = np.asarray(taken, float).reshape(-1, 2)
-    c2 = clearance * clearance
-    pushes = passes * min(len(spots), PUSHES_PER_PASS)
-    held: dict[bytes, int] = {}  # each goal pushed so far -> when
-    states: list[np.ndarray] = []
-    sx, sy = np.ascontiguousarray(spots[:, 0]), np.ascontiguousarray(spots[:, 1])
-    dx, dy = np.empty(len(spots)), np.empty(len(spots))
-    for t in range(pushes):
-        key = g.tobytes()
-        if key in held:  # periodic from held[key]: skip the rest of the pushes
-            first = held[key]
-            return states[first + (pushes - t) % (t - first)].copy()
-        held[key] = t
-        states.append(g)
-        np.subtract(g[0], sx, out=dx)  # d = g - spots, by columns (the same numbers)
-        np.subtract(g[1], sy, out=dy)
-        r2 = dx * dx + dy * dy
-        k = int(np.argmin(r2))
-        if r2[k] >= c2:
-            break
-        spot = spots[k]
-        r = math.sqrt(r2[k])
-        if r < 1e-9:
-            v = np.asarray(position, float) - spot
-            r = math.hypot(v[0], v[1])
-            v, r = (v, r) if r >= 1e-9 else (np.array([1.0, 0.0]), 1.0)
-        else:
-            v = np.array([dx[k], dy[k]])
-        g = spot + clearance * v / r
-    return g
+    a = np.asarray(release_xy, float).reshape(-1, 2)
+    b = np.asarray(slots, float).reshape(-1, 2)
+    if len(a) != len(b):
+        raise ValueError(f"{len(a)} agents for {len(b)} slots")
+    a = a - a.mean(axis=0)
+    cost = ((a[:, None, :] - b[None, :, :]) ** 2).sum(axis=2)
+    rows, cols = linear_sum_assignment(cost)
+    out = np.empty_like(b)
+    out[rows] = b[cols]
+    return out
+
+
+def keep_clear(goal: np.ndarray, position: np.ndarray, taken: np.ndarray,
+               clearance: float) -> np.ndarray:  # fmt: skip
+    """The goal moved to the nearest point at least ``clearance`` from every landing spot
+    already taken (:func:`controllers.clearance.nearest_clear`): unchanged when it is clear;
+    out of one disc radially; into the nearest corner between overlapping ones; off a spot it
+    lies on, on the side of the agent's ``position``.
+
+    (Before: pushed radially out of the disc it was deepest in, again while it lay in one, up to
+    a cap; in a field of overlapping discs the pushes bounced between them and could stop
+    inside one, where the avoidance's keep-out then held the agent on the edge of the crowd
+    while its goal lay within it.)"""
+    return nearest_clear(goal, np.asarray(taken, float).reshape(-1, 2), clearance,
+                         toward=position)  # fmt: skip
 
 
 @dataclass(frozen=True)
@@ -539,6 +566,9 @@ class GuidanceConfig:
     #: OnboardModel.landed_push_m), added to landed_clearance_m
     landed_push_m: float = 0.0
     ik_share: str = "time-to-ground"  # "time-to-ground" | "uniform": who corrects the centroid
+    #: the landing plan: agent j's slot, its offset from the target (N rows of (x, y); empty:
+    #: no plan, the report's guidance); the guidance then steers x_j - slot_j (module docstring)
+    slots: tuple[tuple[float, float], ...] = ()
     #: the onboard model: the open sink rate (time to the ground), the landed rule and κ (who
     #: is fixed in the IK: believed at or below landed_altitude_m + κ σ_z)
     model: OnboardModel = field(default_factory=OnboardModel)
@@ -580,6 +610,10 @@ class GuidanceConfig:
             raise ValueError("ik_max_iterations must be >= 1")
         weight_matrix(self.state_weight, "state_weight", definite=False)
         weight_matrix(self.input_weight, "input_weight")
+        if self.slots:
+            slots = np.asarray(self.slots, float)
+            if slots.ndim != 2 or slots.shape[1] != 2 or not np.all(np.isfinite(slots)):
+                raise ValueError("slots must be rows of two finite numbers")
 
     @property
     def S(self) -> np.ndarray:
@@ -621,6 +655,7 @@ class Guidance:
     _K_inf: dict[float, np.ndarray] = field(default_factory=dict)
     #: the Riccati P after the last gain of each table in _gains
     _last_P: dict[float, np.ndarray] = field(default_factory=dict)
+    _slots: np.ndarray | None = None  # cfg.slots as an array
 
     def gain(self, steps_to_go: int, share: float = 1.0) -> np.ndarray:
         """The gain with ``steps_to_go`` inputs left (0 or "infinite" horizon: steady state) for
@@ -775,6 +810,13 @@ class Guidance:
         self._remember_landed(mean, known, cov)
         assert self._landed is not None and self._landed_xy is not None
         target = np.asarray(cfg.target_xy, float)
+        slots = None
+        if cfg.slots:
+            slots = self._slots
+            if slots is None:
+                slots = self._slots = np.asarray(cfg.slots, float)
+            if len(slots) != n:
+                raise ValueError(f"a landing plan of {len(slots)} slots for {n} agents")
         guided = phase == 2
         ids = guided.nonzero()[0]
         count = len(ids)
@@ -803,6 +845,11 @@ class Guidance:
             xy[:, :, 1] = np.where(known_t, mean_t[:, :, 1], landed_t[:, :, 1])
             seen = known[sel] | landed
             any_landed = bool(_any(landed, None))
+            real = xy  # the landed canopies where they are, for keep_clear
+            if slots is not None:  # the landing plan: every agent seen as x_j - slot_j
+                xy = np.empty_like(real)
+                for a in (0, 1):
+                    xy[:, :, a] = real[:, :, a] - np.where(seen.T, slots[:, a, None], 0.0)
             movable = seen & ~landed if any_landed else seen  # never landed in one's own row
             seen_count = _add(seen, 1)
             movable_count = _add(movable, 1) if any_landed else seen_count
@@ -838,24 +885,27 @@ class Guidance:
             else:
                 centroid[sel], desired[sel], u[sel], gain[sel], shares[sel] = (
                     c, c_d, u_c, K[:, 0, 0], share)  # fmt: skip
+            mine = 0.0 if slots is None else slots[sel]  # each guided agent's own slot
             if cfg.mode == "direct":
-                goals[sel] = target
+                goals[sel] = target + mine
             elif cfg.mode == "same":
                 goals[sel] = own[sel, :2] + cfg.dt * u_c
             else:
                 self._inverse_kinematics(t_s, ids, mean, xy, seen_count, movable, movable_count,
                                          off, c_d, target, any_landed,
                                          (goals, weight, iterations, ik_err))  # fmt: skip
+                if slots is not None:  # back from the slot coordinates
+                    goals[sel] += mine
             if cfg.landed_clearance_m > 0 and any_landed:
                 # the goal stays clear of the landed canopies by the wind's push too, so that
                 # an agent holding its goal is not parked on the avoidance's keep-out boundary
                 clearance = cfg.landed_clearance_m + cfg.landed_push_m
-                d = goals[sel][None, :, :] - xy
+                d = goals[sel][None, :, :] - real
                 r2 = np.where(landed.T, d[:, :, 0] * d[:, :, 0] + d[:, :, 1] * d[:, :, 1], np.inf)
                 # keep_clear returns the goal unchanged when it is in no disc
                 for k in (np.minimum.reduce(r2, 0) < clearance * clearance).nonzero()[0].tolist():
                     i = int(ids[k])
-                    goals[i] = keep_clear(goals[i], own[i, :2], xy[landed[k], k], clearance)
+                    goals[i] = keep_clear(goals[i], own[i, :2], real[landed[k], k], clearance)
         elif every:  # no agent at all
             centroid, desired, u = goals.copy(), goals.copy(), np.zeros((n, 2))
             gain, shares = np.zeros(n), np.ones(n)

@@ -346,6 +346,26 @@ class NoCommands:
         return DirectOutput(np.zeros((len(inputs.pos), 3)))
 
 
+def slot_spacing(scenario: Scenario, model: OnboardModel, landed_push_m: float) -> float:
+    """The landing slots' spacing: ``[guidance] slot_spacing_m``, or by default the guidance's
+    clearance round a landed canopy (``landed_clearance_m`` + the wind's push over the response
+    time) plus two body radii."""
+    g = scenario.guidance
+    if g.slot_spacing_m is not None:
+        return float(g.slot_spacing_m)
+    return g.landed_clearance_m + landed_push_m + 2.0 * model.body_radius_m
+
+
+def landing_plan(scenario: Scenario, model: OnboardModel, truth: np.ndarray,
+                 landed_push_m: float) -> np.ndarray:
+    """(N, 2): every agent's landing slot, an offset from the target, made before the release
+    from the release positions ``truth`` (N, 8) (:func:`controllers.guidance.assign_slots`)."""
+    from controllers.guidance import assign_slots, landing_slots
+
+    spacing = slot_spacing(scenario, model, landed_push_m)
+    return assign_slots(truth[:, POS][:, :2], landing_slots(len(truth), spacing))
+
+
 def build_blocks(scenario: Scenario, model: OnboardModel, truth: np.ndarray,
                  run_index: int = 0, adapter: BrakeAdapterConfig | None = None
                  ) -> Onboard:  # fmt: skip
@@ -387,8 +407,12 @@ def build_blocks(scenario: Scenario, model: OnboardModel, truth: np.ndarray,
     push = model.wind_drift_m(1, dt) if margin else 0.0  # the wind's push over a step
     landed_push = model.landed_push_m(dt) if margin else 0.0  # ... before it can fly away
     if mode != "none":
+        slots: tuple = ()
+        if s.guidance.landing == "slots":
+            slots = tuple(map(tuple, landing_plan(s, model, truth, landed_push).tolist()))
         out.guidance = Guidance(config_of(GuidanceConfig, s.guidance, target_xy=target, dt=dt,
-                                          model=model, landed_push_m=landed_push))  # fmt: skip
+                                          model=model, landed_push_m=landed_push,
+                                          slots=slots))  # fmt: skip
     if s.avoidance.enabled and mode != "none":
         cell = CellConfig.of(model, dt, comm_range_m=s.sensors.relative.range_m,
                              vertical_range_m=s.sensors.relative.vertical_range_m,

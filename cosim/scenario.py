@@ -320,6 +320,11 @@ class AvoidanceSection(_Section):
         "flies away as fast as its emergency cell allows; false: the report's law (10), which "
         "turns on the spot at ω_max/π per radian of heading error"
     )
+    escape_clear: bool = Field(
+        True, description="the escape out of landed canopies' keep-outs heads for the nearest "
+        "point clear of all of them (a stable way out of a ring of canopies); false: along the "
+        "depth-weighted sum of the directions away from them, which swings as the agent moves"
+    )
     body_radius_m: Positive = Field(_REPORT.body_radius_m,
                                     description="horizontal radius δ of a parachute")
     body_height_m: Positive = Field(_REPORT.body_height_m, description="height δ_z of a parachute")
@@ -363,6 +368,19 @@ class GuidanceSection(_Section):
     ik_tolerance_m: Positive = Field(1e-6, description="IK stops when a step moves less")
     landed_clearance_m: NonNegative = Field(
         15.0, description="goals are kept this far from agents believed landed (0: off)"
+    )
+    landing: Literal["free", "slots"] = Field(
+        "free",
+        description="free: the report's guidance, the agents land where the centroid law and "
+        "the cells put them; slots: a landing plan made before the release, one slot per agent "
+        "on a hexagonal lattice centred on the target (assigned to keep the release layout), "
+        "and the guidance steers each agent's position less its slot (ik and direct modes)",
+    )
+    slot_spacing_m: Positive | None = Field(
+        None,
+        description="spacing of the landing slots; unset: landed_clearance_m + the wind's "
+        "push over the response time + 2 body radii (the keep-out of a landed canopy plus a "
+        "body, so that a slot is clear of its neighbours' canopies)",
     )
     ik_share: Literal["time-to-ground", "uniform"] = Field(
         "time-to-ground",

@@ -100,6 +100,6 @@ def test_one_step_equals_the_oracle(seed, n, spacing, noisy, windy, landed, kind
                          landed_obstacles=obstacles)  # fmt: skip
     cfg = AvoidanceConfig(kind=kind, cell=cell, model=model, centroid=centroid,
                           emergency=emergency, escape_landed=obstacles,
-                          escape_turn=False)  # the oracle predates the escape  # fmt: skip
+                          escape_turn=False, escape_clear=False)  # the oracle predates both  # fmt: skip
     inputs = swarm_inputs(seed, n, spacing, noisy, windy, min(landed, n))
     assert_same(Avoidance(cfg).step(0.0, inputs), OracleAvoidance(cfg).step(0.0, inputs))

@@ -699,39 +699,190 @@ def test_step_rejects_beliefs_of_the_wrong_shape() -> None:
         )
 
 
-def _keep_clear_push_by_push(goal, position, spots, clearance, passes=3):
-    """keep_clear as first written: every push made, no shortcut (the reference)."""
-    from controllers.guidance import PUSHES_PER_PASS
-
-    g = np.asarray(goal, float).copy()
-    c2 = clearance * clearance
-    for _ in range(passes * min(len(spots), PUSHES_PER_PASS)):
-        d = g - spots
-        r2 = d[:, 0] * d[:, 0] + d[:, 1] * d[:, 1]
-        k = int(np.argmin(r2))
-        if r2[k] >= c2:
-            break
-        r = math.sqrt(r2[k])
-        if r < 1e-9:
-            v = np.asarray(position, float) - spots[k]
-            r = math.hypot(v[0], v[1])
-            v, r = (v, r) if r >= 1e-9 else (np.array([1.0, 0.0]), 1.0)
-        else:
-            v = d[k]
-        g = spots[k] + clearance * v / r
-    return g
+def _nearest_clear_by_search(goal, spots, clearance, span, steps=801):
+    """The nearest point of a fine grid (and of the rays from the goal) that is clear of every
+    disc: an independent upper bound on the distance to the nearest clear point."""
+    xs = np.linspace(goal[0] - span, goal[0] + span, steps)
+    ys = np.linspace(goal[1] - span, goal[1] + span, steps)
+    gx, gy = np.meshgrid(xs, ys)
+    pts = np.column_stack([gx.ravel(), gy.ravel()])
+    clear = np.ones(len(pts), bool)
+    for s in spots:
+        clear &= np.hypot(pts[:, 0] - s[0], pts[:, 1] - s[1]) >= clearance
+    d = np.hypot(pts[:, 0] - goal[0], pts[:, 1] - goal[1])
+    return float(d[clear].min()) if clear.any() else np.inf
 
 
-@pytest.mark.parametrize("seed", range(8))
-def test_keep_clear_in_a_dense_field_of_spots_equals_every_push_made(seed) -> None:
-    """Deep in overlapping discs the pushes bounce between them and repeat; keep_clear reads the
-    end of the pushes off the cycle: the same goal, to the bit, as making all of them."""
+@pytest.mark.parametrize("seed", range(12))
+def test_keep_clear_is_the_nearest_clear_point(seed) -> None:
+    """In a field of overlapping discs: the goal kept clear is clear of every disc, and no point
+    of a fine grid round the goal that is clear is nearer (within the grid's resolution)."""
+    from controllers.guidance import keep_clear
+
+    rng = np.random.default_rng(seed)
+    spots = rng.uniform(-80.0, 80.0, (int(rng.integers(2, 30)), 2))
+    clearance = float(rng.uniform(10.0, 40.0))
+    goal = rng.uniform(-60.0, 60.0, 2)
+    out = keep_clear(goal, rng.uniform(-100, 100, 2), spots, clearance)
+    assert np.min(np.hypot(*(out - spots).T)) >= clearance * (1 - 1e-9)
+    span = 200.0
+    found = _nearest_clear_by_search(goal, spots, clearance, span)
+    cell = 2 * span / 800
+    assert np.linalg.norm(out - goal) <= found + 1e-9
+    assert np.linalg.norm(out - goal) >= found - cell * math.sqrt(2)
+
+
+def test_keep_clear_between_two_overlapping_discs_takes_the_corner() -> None:
+    """Two discs of 25 m round (±20, 0) and a goal at the origin: the nearest clear points are
+    the crossings (0, ±15); pushing out of one disc would land in the other."""
+    from controllers.guidance import keep_clear
+
+    out = keep_clear(np.array([0.0, 1.0]), np.array([0.0, 50.0]),
+                     np.array([[-20.0, 0.0], [20.0, 0.0]]), 25.0)  # fmt: skip
+    np.testing.assert_allclose(out, [0.0, 15.0], atol=1e-9)
+
+
+@pytest.mark.parametrize("seed", range(4))
+def test_keep_clear_in_a_landed_crowd_is_clear_of_every_canopy(seed) -> None:
+    """A 1000-agent landing: hundreds of overlapping discs; the goal found is clear of all of
+    them when the crowd's nearest 128 discs round the goal are enough to decide it, and clear of
+    those 128 at least."""
+    from controllers.clearance import MAX_DISCS
     from controllers.guidance import keep_clear
 
     rng = np.random.default_rng(seed)
     spots = rng.uniform(-250.0, 250.0, (int(rng.integers(50, 400)), 2))
     clearance = float(rng.uniform(25.0, 45.0))
-    for goal in [*rng.uniform(-120.0, 120.0, (6, 2)), spots[0].copy()]:
-        position = rng.uniform(-250.0, 250.0, 2)
-        mine = keep_clear(goal, position, spots, clearance)
-        assert np.array_equal(mine, _keep_clear_push_by_push(goal, position, spots, clearance))
+    for goal in rng.uniform(-120.0, 120.0, (4, 2)):
+        out = keep_clear(goal, rng.uniform(-250.0, 250.0, 2), spots, clearance)
+        d = np.hypot(*(out - spots).T)
+        near = np.argsort(np.hypot(*(goal - spots).T) - clearance)[:MAX_DISCS]
+        assert d[near].min() >= clearance * (1 - 1e-9)
+        if len(spots) <= MAX_DISCS:
+            assert d.min() >= clearance * (1 - 1e-9)
+
+
+# ---------------------------------------------------------------- the landing plan (slots)
+
+
+@settings(max_examples=60, deadline=None)
+@given(st.integers(1, 400), st.floats(1.0, 200.0))
+def test_landing_slots_are_spaced_and_centred(n, spacing) -> None:
+    """n slots, no two closer than the spacing, summing to zero, as compact as the lattice
+    allows: the farthest is within the radius of a disc of n hexagonal cells (area √3/2 s²
+    each) plus two spacings."""
+    from controllers.guidance import landing_slots
+
+    s = landing_slots(n, spacing)
+    assert s.shape == (n, 2)
+    np.testing.assert_allclose(s.sum(axis=0), 0.0, atol=1e-9 * spacing * n)
+    if n > 1:
+        d = np.linalg.norm(s[:, None] - s[None], axis=2)
+        np.fill_diagonal(d, np.inf)
+        assert d.min() >= spacing * (1 - 1e-9)
+    radius = spacing * math.sqrt(n * math.sqrt(3) / 2 / math.pi)
+    assert np.linalg.norm(s, axis=1).max() <= radius + 2 * spacing
+
+
+def test_landing_slots_of_the_13_agent_plan_are_two_whole_rings() -> None:
+    from controllers.guidance import landing_slots
+
+    r = np.sort(np.linalg.norm(landing_slots(13, 50.0), axis=1))
+    np.testing.assert_allclose(r, [0.0] + [50.0] * 6 + [50.0 * math.sqrt(3)] * 6, atol=1e-9)
+
+
+@pytest.mark.parametrize("bad", [(0, 10.0), (2.5, 10.0), (3, 0.0), (3, float("nan"))])
+def test_landing_slots_reject(bad) -> None:
+    from controllers.guidance import landing_slots
+
+    with pytest.raises(ValueError):
+        landing_slots(*bad)
+
+
+@pytest.mark.parametrize("seed", range(6))
+def test_assign_slots_is_the_optimal_assignment(seed) -> None:
+    """Against every permutation (n = 6): the least sum of squared distances between the
+    release offsets and the slots."""
+    import itertools
+
+    from controllers.guidance import assign_slots, landing_slots
+
+    rng = np.random.default_rng(seed)
+    release = rng.uniform(-250, 250, (6, 2)) + [500.0, 500.0]
+    slots = landing_slots(6, 40.0)
+    got = assign_slots(release, slots)
+    a = release - release.mean(axis=0)
+    best = min(itertools.permutations(range(6)),
+               key=lambda p: float(((a - slots[list(p)]) ** 2).sum()))  # fmt: skip
+    assert sorted(map(tuple, got.tolist())) == sorted(map(tuple, slots.tolist()))
+    np.testing.assert_allclose(((a - got) ** 2).sum(), ((a - slots[list(best)]) ** 2).sum())
+
+
+def test_assign_slots_keeps_a_layout_that_is_the_plan_scaled() -> None:
+    """Released in the plan's own layout, three times larger, shuffled and far away: every
+    agent gets the slot it is released at."""
+    from controllers.guidance import assign_slots, landing_slots
+
+    slots = landing_slots(19, 30.0)
+    order = np.random.default_rng(1).permutation(19)
+    release = 3.0 * slots[order] + [800.0, -300.0]
+    np.testing.assert_allclose(assign_slots(release, slots), slots[order], atol=1e-9)
+
+
+def _slot_case(mode: str, seed: int = 4):
+    rng = np.random.default_rng(seed)
+    n = 7
+    truth = np.column_stack([rng.uniform(-300, 300, (n, 2)), rng.uniform(100, 500, n)])
+    mean = truth[None] + rng.normal(0, 3, (n, n, 3))
+    known = rng.random((n, n)) < 0.6
+    np.fill_diagonal(known, True)
+    slots = np.round(rng.uniform(-80, 80, (n, 2)), 3)
+    cfg = dict(mode=mode, target_xy=tuple(TARGET), landed_clearance_m=0.0)
+    return n, mean, known, slots, cfg
+
+
+@pytest.mark.parametrize("mode", ["ik", "direct"])
+def test_slots_are_the_report_guidance_of_the_positions_less_the_slots(mode) -> None:
+    """The landing plan is a change of coordinates: the goals with slots equal the report's
+    goals (no plan) computed on the beliefs x_j - slot_j, plus the agent's own slot."""
+    n, mean, known, slots, cfg = _slot_case(mode)
+    phase = np.full(n, 2)
+    planned = step(Guidance(GuidanceConfig(**cfg, slots=tuple(map(tuple, slots.tolist())))),
+                   0.0, phase, mean, known)  # fmt: skip
+    shifted = mean.copy()
+    shifted[:, :, :2] -= slots[None, :, :]
+    plain = step(Guidance(GuidanceConfig(**cfg)), 0.0, phase, shifted, known)
+    np.testing.assert_allclose(planned.goals, plain.goals + slots, atol=1e-9)
+    np.testing.assert_allclose(planned.centroid, plain.centroid, atol=1e-9)
+
+
+def test_a_lone_agent_with_a_slot_heads_for_it() -> None:
+    pos = np.array([[300.0, -200.0, 200.0], [-400.0, 100.0, 250.0]])
+    mean, _ = beliefs(pos)
+    slots = ((40.0, 0.0), (-40.0, 0.0))
+    cfg = GuidanceConfig(mode="ik", target_xy=tuple(TARGET), slots=slots)
+    out = step(Guidance(cfg), 0.0, np.array([2, 2]), mean, np.eye(2, dtype=bool))
+    for i in range(2):
+        slot = TARGET + slots[i]
+        p = pos[i, :2]
+        assert np.linalg.norm(out.goals[i] - slot) < 0.01 * np.linalg.norm(p - slot)
+
+
+def test_slots_keep_the_goals_off_landed_agents_where_they_are() -> None:
+    """keep_clear works on the canopies' true places, not on their slot coordinates."""
+    cfg = GuidanceConfig(mode="direct", target_xy=(0.0, 0.0), landed_clearance_m=15.0,
+                         slots=((0.0, 0.0), (100.0, 0.0)))  # fmt: skip
+    mean = np.zeros((2, 2, 3))
+    mean[:, 0] = [30.0, 0.0, 200.0]
+    mean[:, 1] = [5.0, 0.0, 0.0]  # agent 1 landed 5 m from agent 0's slot, far off its own
+    out = step(Guidance(cfg), 0.0, np.array([2, 3]), mean, np.ones((2, 2), bool))
+    assert np.linalg.norm(out.goals[0] - [5.0, 0.0]) == pytest.approx(15.0, rel=1e-9)
+
+
+def test_slots_of_the_wrong_size_or_shape_are_rejected() -> None:
+    with pytest.raises(ValueError, match="slots"):
+        GuidanceConfig(mode="ik", target_xy=(0.0, 0.0), slots=((1.0, 2.0, 3.0),))
+    cfg = GuidanceConfig(mode="ik", target_xy=(0.0, 0.0), slots=((1.0, 2.0),))
+    mean, known = beliefs([[0.0, 0.0, 100.0], [10.0, 0.0, 100.0]])
+    with pytest.raises(ValueError, match="landing plan of 1 slots for 2 agents"):
+        step(Guidance(cfg), 0.0, np.array([2, 2]), mean, known)

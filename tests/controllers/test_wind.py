@@ -307,10 +307,12 @@ def test_a_landed_canopy_is_kept_clear_by_the_push_over_the_response_time():
             assert cell.inside == [1] and cell.inside_depth == pytest.approx([5.0], abs=1e-3)
 
 
-def _escape_step(escape: bool, landed_xy: np.ndarray, heading: float = 0.0):
+def _escape_step(escape: bool, landed_xy: np.ndarray, heading: float = 0.0,
+                 clear: bool = False):  # fmt: skip
     model = OnboardModel(wind_sigma_mps=3.0)
     cfg = AvoidanceConfig(kind="unicycle", cell=CellConfig.of(model, 1.0, landed_obstacles=True),
-                          model=model, brake_altitude_m=0.0, escape_landed=escape)
+                          model=model, brake_altitude_m=0.0, escape_landed=escape,
+                          escape_clear=clear)  # fmt: skip
     pos = np.vstack([[0.0, 0.0, 30.0], np.column_stack([landed_xy, np.zeros(len(landed_xy))])])
     n = len(pos)
     goals = np.zeros((n, 2))
@@ -323,7 +325,8 @@ def _escape_step(escape: bool, landed_xy: np.ndarray, heading: float = 0.0):
 def test_an_agent_inside_a_landed_keep_out_escapes_away_from_the_deepest():
     """Inside the keep-outs of two landed canopies on either side (bodies apart: not the
     emergency's overlap), the agent escapes away from the one it is deepest inside, and its
-    escape cell keeps the wind's push; with escape_landed off it holds its (clamped) cell."""
+    escape cell keeps the wind's push; with escape_landed off it holds its (clamped) cell
+    (escape_clear off: the depth-weighted way out)."""
     landed = np.array([[-20.0, 0.0], [30.0, 0.0]])  # 20 m and 30 m away, keep-out ≈ 33.8 m
     out = _escape_step(True, landed)
     assert out.emergency[0]
@@ -338,8 +341,36 @@ def test_an_agent_inside_a_landed_keep_out_escapes_away_from_the_deepest():
 
 def test_opposite_keep_outs_of_equal_depth_send_the_agent_out_of_the_deepest_anyway():
     """Right between two landed canopies at the same depth the weighted direction cancels; the
-    escape still picks one side (never the heading's "right above" rule of the emergency)."""
+    escape still picks one side (never the heading's "right above" rule of the emergency;
+    escape_clear off: the depth-weighted way out)."""
     out = _escape_step(True, np.array([[-20.0, 0.0], [20.0, 0.0]]), heading=math.pi / 2)
     assert out.emergency[0]
     direction = out.goals[0] / np.linalg.norm(out.goals[0])
     assert abs(direction[0]) > 0.99  # along the line between them, not along the heading
+
+
+def test_the_escape_heads_for_the_nearest_point_clear_of_every_keep_out():
+    """escape_clear (default): between two canopies 20 m and 30 m away whose keep-outs
+    (≈ 33.8 m) overlap, moving straight away from the deeper one runs into the other's; the
+    nearest clear point is where the two keep-outs' circles cross, to the side."""
+    landed = np.array([[-20.0, 0.0], [30.0, 0.0]])
+    out = _escape_step(True, landed, clear=True)
+    assert out.emergency[0]
+    cell = CellConfig.of(OnboardModel(wind_sigma_mps=3.0), 1.0)
+    r = 2 * cell.body_radius_m + cell.landed_push_m  # the keep-out (exact beliefs)
+    a = (50.0**2 + r * r - r * r) / (2 * 50.0)
+    corner = np.array([-20.0 + a, math.sqrt(r * r - a * a)])
+    direction = out.goals[0] / np.linalg.norm(out.goals[0])
+    want = corner / np.linalg.norm(corner)
+    assert abs(direction[0] - want[0]) < 1e-3 and abs(abs(direction[1]) - want[1]) < 1e-3
+
+
+def test_the_escape_from_a_ring_of_canopies_goes_out_through_its_gap():
+    """Three landed canopies round the agent 28 m away, at 90°, 210° and 330° apart but for a
+    wider gap toward +x: every keep-out overlaps the next; the way out is through the gap."""
+    angles = np.radians([100.0, 180.0, 260.0])
+    landed = 28.0 * np.column_stack([np.cos(angles), np.sin(angles)])
+    out = _escape_step(True, landed, clear=True)
+    assert out.emergency[0]
+    direction = out.goals[0] / np.linalg.norm(out.goals[0])
+    assert direction[0] > 0.9  # toward +x, where the canopies leave room

@@ -46,17 +46,36 @@ def test_a_swarm_that_cannot_stop_lands_without_collision(name, seed):
 
 FIG4_WIND = ["wind.sigma_mps=3.0", "sensors.gps.probability=1.0",
              "sensors.relative.probability=1.0", "network.probability=1.0"]
+#: the report's guidance, without the scenario's landing plan (the escape was made for it)
+FREE = ["guidance.landing=free"]
 
 
 @pytest.mark.parametrize("seed", [1, 70])
 def test_the_escape_keeps_apart_two_agents_the_gusts_bring_together(seed):
     """The report's Fig 4 wind (σ = 3 m/s on every axis): in these runs two agents in the
     emergency, turning on the spot under law (10), were random-walked into each other at low
-    altitude (sweeps/safety.toml before the escape); escaping at full rate they stay apart."""
-    base = load_scenario("scenarios/paper_unicycle_13.toml", FIG4_WIND + [f"run.seed={seed}"])
+    altitude (sweeps/safety.toml before the escape); escaping at full rate they stay apart
+    (without the landing plan, and against the escape of before the nearest clear way out)."""
+    base = load_scenario("scenarios/paper_unicycle_13.toml",
+                         FIG4_WIND + FREE + [f"run.seed={seed}"])  # fmt: skip
     assert base.avoidance.escape_turn  # the default
     m = run(base, record=False).metrics
     assert m["collisions"] == 0 and m["min_separation_m"] > 2 * base.avoidance.body_radius_m, m
     report = load_scenario("scenarios/paper_unicycle_13.toml",
-                           FIG4_WIND + [f"run.seed={seed}", "avoidance.escape_turn=false"])
+                           FIG4_WIND + FREE + [f"run.seed={seed}", "avoidance.escape_turn=false",
+                                               "avoidance.escape_clear=false"])  # fmt: skip
     assert run(report, record=False).metrics["collisions"] > 0
+
+
+def test_the_landing_plan_keeps_the_late_agents_out_of_the_crowd():
+    """The report's Fig 4 wind, seed 488: with the report's guidance (every agent steers its
+    neighbourhood's centroid onto the target) a late agent comes down among the landed canopies
+    it sees only 50 m up, and collides; with the scenario's landing plan (guidance.landing =
+    "slots") every agent lands on its own slot, apart."""
+    s = load_scenario("scenarios/paper_unicycle_13.toml", FIG4_WIND + ["run.seed=488"])
+    assert s.guidance.landing == "slots"
+    m = run(s, record=False).metrics
+    assert m["landed"] == 13 and m["collisions"] == 0 and m["near_misses"] == 0, m
+    assert m["min_separation_m"] > 20.0, m
+    free = load_scenario("scenarios/paper_unicycle_13.toml", FIG4_WIND + FREE + ["run.seed=488"])
+    assert run(free, record=False).metrics["collisions"] > 0

@@ -53,7 +53,8 @@ NOISE_BEFORE = f"onboard.noise_fraction={0.1 / 3!r}"
 
 #: the report's still air: no wind margin in the cells (nor the guidance), no wind estimation
 REPORT_WIND = ["avoidance.wind_margin=false", "avoidance.escape_landed=false",
-               "avoidance.escape_turn=false",
+               "avoidance.escape_turn=false", "avoidance.escape_clear=false",
+               "guidance.landing=free",
                "localization.estimate_wind=false"]
 #: metrics added since the recording (None with REPORT_WIND)
 ADDED = {"wind_error_mps"}

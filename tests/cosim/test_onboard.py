@@ -131,6 +131,26 @@ def test_the_wind_s_pushes_come_from_the_model_to_the_cells_and_the_guidance() -
     assert b.avoidance.cfg.cell.landed_push_m == 0.0 == b.guidance.cfg.landed_push_m
 
 
+def test_the_landing_plan_is_made_from_the_release_and_spaced_by_the_keep_out() -> None:
+    """[guidance] landing = "slots": one slot per agent, summing to zero, spaced by default
+    by the guidance's clearance round a landed canopy plus two body radii; the agent released
+    farthest east gets the easternmost slot. None without it (the report's guidance)."""
+    _, b = _blocks()
+    assert b.guidance.cfg.slots == ()
+    _, b = _blocks("guidance.landing=slots", "wind.sigma_mps=3.0")
+    g = b.guidance.cfg
+    slots = np.array(g.slots)
+    assert slots.shape == (3, 2)
+    np.testing.assert_allclose(slots.sum(axis=0), 0.0, atol=1e-9)
+    spacing = g.landed_clearance_m + g.landed_push_m + 2 * b.model.body_radius_m
+    d = np.linalg.norm(slots[:, None] - slots[None], axis=2)
+    np.testing.assert_allclose(d[np.triu_indices(3, 1)], spacing, rtol=1e-12)  # a triangle
+    assert int(np.argmax(slots[:, 0])) == 2  # released at x = 200 m, the easternmost
+    _, b = _blocks("guidance.landing=slots", "guidance.slot_spacing_m=80.0")
+    d = np.linalg.norm(np.diff(np.array(b.guidance.cfg.slots), axis=0), axis=1)
+    np.testing.assert_allclose(d, 80.0, rtol=1e-12)
+
+
 def test_no_plant_constant_is_written_outside_the_onboard_model() -> None:
     """The sink rates (4.87, 4.871, 1.218, 1.22) and κ's 3 appear in no product module but the
     onboard model's defaults (controllers/model.py)."""
