@@ -349,11 +349,14 @@ class NoCommands:
 def slot_spacing(scenario: Scenario, model: OnboardModel, landed_push_m: float) -> float:
     """The landing slots' spacing: ``[guidance] slot_spacing_m``, or by default the guidance's
     clearance round a landed canopy (``landed_clearance_m`` + the wind's push over the response
-    time) plus two body radii."""
+    time) plus two body radii, plus, for an agent that cannot stop (``v_min_mps`` > 0), twice
+    the diameter of its tightest loiter circle v_min / ω_max (two neighbours loiter round their
+    slots until they land)."""
     g = scenario.guidance
     if g.slot_spacing_m is not None:
         return float(g.slot_spacing_m)
-    return g.landed_clearance_m + landed_push_m + 2.0 * model.body_radius_m
+    loiter = model.v_min_mps / model.omega_max_radps if model.kind == "unicycle" else 0.0
+    return g.landed_clearance_m + landed_push_m + 2.0 * model.body_radius_m + 4.0 * loiter
 
 
 def landing_plan(scenario: Scenario, model: OnboardModel, truth: np.ndarray,

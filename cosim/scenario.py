@@ -380,7 +380,8 @@ class GuidanceSection(_Section):
         None,
         description="spacing of the landing slots; unset: landed_clearance_m + the wind's "
         "push over the response time + 2 body radii (the keep-out of a landed canopy plus a "
-        "body, so that a slot is clear of its neighbours' canopies)",
+        "body, so that a slot is clear of its neighbours' canopies), + 4 v_min / ω_max for an "
+        "agent that cannot stop (two neighbours' tightest loiter circles)",
     )
     ik_share: Literal["time-to-ground", "uniform"] = Field(
         "time-to-ground",
