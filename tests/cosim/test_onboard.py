@@ -149,6 +149,14 @@ def test_the_landing_plan_is_made_from_the_release_and_spaced_by_the_keep_out() 
     _, b = _blocks("guidance.landing=slots", "guidance.slot_spacing_m=80.0")
     d = np.linalg.norm(np.diff(np.array(b.guidance.cfg.slots), axis=0), axis=1)
     np.testing.assert_allclose(d, 80.0, rtol=1e-12)
+    # an agent that cannot stop: two loiter circles' diameters more (v_min from the plant)
+    _, b = _blocks("guidance.landing=slots", "plant.parameters.v_min=4.0")
+    g, m = b.guidance.cfg, b.model
+    assert m.v_min_mps == 4.0
+    loiter = 4.0 / m.omega_max_radps
+    d = np.linalg.norm(np.diff(np.array(g.slots), axis=0), axis=1)
+    np.testing.assert_allclose(d, g.landed_clearance_m + g.landed_push_m + 2 * m.body_radius_m
+                               + 4 * loiter, rtol=1e-12)  # fmt: skip
 
 
 def test_no_plant_constant_is_written_outside_the_onboard_model() -> None:
