@@ -167,6 +167,9 @@ class AvoidanceConfig(ModelNames):
     #: the escape out of landed keep-outs heads for the nearest point clear of all of them
     #: (module docstring); false: along the depth-weighted sum of the directions away
     escape_clear: bool = True
+    #: below this altitude (m) an agent in the emergency releases the landing brake and lands
+    #: at the open sink rate instead of hanging in the gusts beside the others (0: never)
+    emergency_release_m: float = 0.0
     #: the onboard model (command bounds, sink rates; its body, κ and landed rule are the
     #: cell's); default the report's, of this kind
     model: OnboardModel | None = None
@@ -188,6 +191,8 @@ class AvoidanceConfig(ModelNames):
         for name in ("dt", "pdf_sigma_m", "k_p", "k_v", "goal_clip_m"):
             if not getattr(self, name) > 0:
                 raise ValueError(f"{name} must be > 0")
+        if not self.emergency_release_m >= 0:  # also NaN
+            raise ValueError("emergency_release_m must be >= 0")
 
 
 @dataclass
@@ -455,6 +460,8 @@ class Avoidance:
         brake = vertical_brake(own[:, 2], z_min, cfg.sink_open_mps, cfg.sink_min_mps,
                                cfg.cell.vertical_sensing_range_m, cfg.brake_altitude_m,
                                cfg.brake_altitude_m > 0)  # fmt: skip
+        if cfg.emergency_release_m > 0.0:  # in the emergency close to the ground: land now
+            brake = np.where(emergency & (own[:, 2] < cfg.emergency_release_m), 0.0, brake)
         commands[:, 2] = np.where(active, brake, 0.0)
         return AvoidanceOutput(commands=commands, cells=all_cells, centroids=centroids,
                                goals=used, cones=LazyCones(cones), z_min=z_min,

@@ -325,6 +325,11 @@ class AvoidanceSection(_Section):
         "point clear of all of them (a stable way out of a ring of canopies); false: along the "
         "depth-weighted sum of the directions away from them, which swings as the agent moves"
     )
+    emergency_release_m: NonNegative = Field(
+        0.0, description="below this altitude an agent in the emergency releases the landing "
+        "brake and lands at the open sink rate (a harder landing instead of hanging in the "
+        "gusts beside the others); 0: never, the report's brake"
+    )
     body_radius_m: Positive = Field(_REPORT.body_radius_m,
                                     description="horizontal radius δ of a parachute")
     body_height_m: Positive = Field(_REPORT.body_height_m, description="height δ_z of a parachute")

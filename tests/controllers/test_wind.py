@@ -374,3 +374,27 @@ def test_the_escape_from_a_ring_of_canopies_goes_out_through_its_gap():
     assert out.emergency[0]
     direction = out.goals[0] / np.linalg.norm(out.goals[0])
     assert direction[0] > 0.9  # toward +x, where the canopies leave room
+
+
+@pytest.mark.parametrize(("z", "release", "released"), [(10.0, 20.0, True), (30.0, 20.0, False),
+                                                        (10.0, 0.0, False)])  # fmt: skip
+def test_an_agent_in_the_emergency_near_the_ground_releases_the_landing_brake(z, release,
+                                                                              released):
+    """avoidance.emergency_release_m: below it an agent in the emergency (here inside a landed
+    canopy's keep-out) lands at the open sink rate (brake 0) instead of the landing brake's
+    slowest sink; above it, or with 0 (the default), the landing brake holds."""
+    model = OnboardModel(wind_sigma_mps=3.0)
+    cfg = AvoidanceConfig(kind="unicycle", cell=CellConfig.of(model, 1.0, landed_obstacles=True),
+                          model=model, brake_altitude_m=100.0, emergency_release_m=release)
+    pos = np.array([[0.0, 0.0, z], [20.0, 0.0, 0.0]])
+    out = Avoidance(cfg).step(0.0, AvoidanceInputs(np.zeros((2, 2)), np.zeros(2),
+                                                   np.array([2, 3]), Beliefs.exact(pos, 1e-6)))
+    assert out.emergency[0]
+    assert out.commands[0, 2] == (0.0 if released else pytest.approx(model.brake_max_mps))
+
+
+def test_emergency_release_must_be_non_negative():
+    model = OnboardModel()
+    with pytest.raises(ValueError, match="emergency_release_m"):
+        AvoidanceConfig(kind="unicycle", cell=CellConfig.of(model, 1.0), model=model,
+                        emergency_release_m=-1.0)
