@@ -267,7 +267,8 @@ class Avoidance:
         c = self.cfg.cell
         inside = np.asarray(cell.inside, int)
         radius = np.hypot(*(p - beliefs[inside, :2]).T) + np.asarray(cell.inside_depth)
-        others = np.asarray([j for j in cell.neighbours if j not in set(cell.inside)], int)
+        skip = set(cell.inside)
+        others = np.asarray([j for j in cell.neighbours if j not in skip], int)
         if len(others):
             down = believed_landed(beliefs[others, 2], cov[others], c.landed_altitude_m, c.kappa)
             others = others[down]

@@ -109,6 +109,7 @@ does the same floating-point operations, only on more numbers per numpy call:
 
 from __future__ import annotations
 
+import functools
 import math
 from collections.abc import Sequence
 from dataclasses import dataclass, field
@@ -655,7 +656,11 @@ class Guidance:
     _K_inf: dict[float, np.ndarray] = field(default_factory=dict)
     #: the Riccati P after the last gain of each table in _gains
     _last_P: dict[float, np.ndarray] = field(default_factory=dict)
-    _slots: np.ndarray | None = None  # cfg.slots as an array
+
+    @functools.cached_property
+    def _slots(self) -> np.ndarray | None:
+        """cfg.slots as an (N, 2) array, None without a landing plan."""
+        return np.asarray(self.cfg.slots, float) if self.cfg.slots else None
 
     def gain(self, steps_to_go: int, share: float = 1.0) -> np.ndarray:
         """The gain with ``steps_to_go`` inputs left (0 or "infinite" horizon: steady state) for
@@ -810,13 +815,9 @@ class Guidance:
         self._remember_landed(mean, known, cov)
         assert self._landed is not None and self._landed_xy is not None
         target = np.asarray(cfg.target_xy, float)
-        slots = None
-        if cfg.slots:
-            slots = self._slots
-            if slots is None:
-                slots = self._slots = np.asarray(cfg.slots, float)
-            if len(slots) != n:
-                raise ValueError(f"a landing plan of {len(slots)} slots for {n} agents")
+        slots = self._slots
+        if slots is not None and len(slots) != n:
+            raise ValueError(f"a landing plan of {len(slots)} slots for {n} agents")
         guided = phase == 2
         ids = guided.nonzero()[0]
         count = len(ids)
